@@ -1,0 +1,291 @@
+"""Command-line interface: ``mackopt COMMAND ...``.
+
+Commands:
+
+* ``mackopt synth PROBLEM.toml``: multi-start structured synthesis of a problem file
+  (see ``docs/problem-files.md``).
+
+Each command is a ``_add_<name>(subparsers)`` function that registers its parser and sets
+``handler`` (called with the parsed namespace; ``args.solver_factory`` carries the test
+override of :func:`main`); adding one to :data:`COMMANDS` is all a new command (ident, lst, run...)
+needs. Handlers return the exit status: 0 on success, 1 when the run finished without a
+usable result (``synth``: no start verified), 2 for invalid input (a one-line
+``mackopt: error: ...`` on stderr, as for argparse's own usage errors), 130 when
+interrupted. Logs go to stderr; ``--json`` output is one JSON object on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["main", "build_parser", "COMMANDS"]
+
+PROG = "mackopt"
+
+
+class _Fail(Exception):
+    """An error to report as ``mackopt: error: ...`` with exit status 2."""
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """Exceptions that mean invalid input (reported in one line, no traceback)."""
+    from .problems import ProblemError
+    from .synthesis.multistart import BatchError
+    from .synthesis.plant import PlantError
+    from .synthesis.requirements import RequirementError
+    from .synthesis.structures import StructureError
+
+    errors: list[type[BaseException]] = [
+        ProblemError,
+        PlantError,
+        RequirementError,
+        StructureError,
+        BatchError,
+        _Fail,
+    ]
+    try:
+        from .romset import RomSetError
+
+        errors.append(RomSetError)
+    except ImportError:  # pragma: no cover
+        pass
+    try:
+        from .synthesis.nlp import SolveError
+
+        errors.append(SolveError)
+    except ImportError:  # pragma: no cover
+        pass
+    return tuple(errors)
+
+
+# ---------------------------------------------------------------------------- synth
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
+    return v
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
+    return v
+
+
+def _add_synth(sub: Any) -> None:
+    p = sub.add_parser(
+        "synth",
+        help="multi-start structured H2/H-infinity synthesis of a problem file",
+        description=(
+            "Run a multi-start structured synthesis of PROBLEM.toml and report the best "
+            "verified controller. Finished starts are kept in the output directory; "
+            "rerunning the same command resumes the batch."
+        ),
+    )
+    p.add_argument("problem", metavar="PROBLEM.toml", help="problem file (docs/problem-files.md)")
+    p.add_argument(
+        "--starts", type=_positive_int, help="number of starts (default: [starts].count, or 10)"
+    )
+    p.add_argument(
+        "--jobs",
+        type=_positive_int,
+        help="local worker processes (default: [starts].jobs, or all cores; 1: no pool)",
+    )
+    p.add_argument("--seed", type=_seed, help="seed of the random starts (default: [starts].seed)")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDR",
+        help="run on a Dask distributed cluster, e.g. tcp://host:8786 (needs dask[distributed])",
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        type=Path,
+        help="output directory (default: results/<problem file stem>/)",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument(
+        "--retry-errors", action="store_true", help="re-run the starts that ended in an error"
+    )
+    p.add_argument("-q", "--quiet", action="store_true", help="no per-start progress lines")
+    p.set_defaults(handler=_synth)
+
+
+_BEST_KEYS = (
+    "start",
+    "origin",
+    "objective",
+    "constraints",
+    "verified",
+    "controller",
+    "theta",
+    "ipopt_status",
+    "iterations",
+    "time_s",
+)
+
+
+def _synth(args: argparse.Namespace) -> int:
+    from .problems import load_problem_file
+    from .synthesis.multistart import run_batch
+
+    pf = load_problem_file(args.problem)
+    run = pf.run
+    n_starts = args.starts if args.starts is not None else run.starts
+    seed = args.seed if args.seed is not None else run.seed
+    jobs = args.jobs if args.jobs is not None else run.jobs
+    out = args.out if args.out is not None else Path("results") / Path(args.problem).stem
+    if n_starts < len(run.initial):
+        raise _Fail(
+            f"--starts {n_starts} is fewer than the {len(run.initial)} initial controllers of "
+            f"{args.problem} (they count as starts)"
+        )
+    try:
+        result = run_batch(
+            pf.problem,
+            n_starts,
+            seed=seed,
+            jobs=jobs,
+            scheduler=args.scheduler,
+            out_dir=out,
+            initial=run.initial,
+            progress=not args.quiet,
+            solver_factory=args.solver_factory,
+            retry_errors=args.retry_errors,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"{PROG}: interrupted; the finished starts are kept in {out} "
+            "(rerun the same command to resume)",
+            file=sys.stderr,
+        )
+        return 130
+    best = result.best_verified or result.best_unverified
+    s = result.summary
+    if args.json:
+        doc = {
+            "problem": pf.problem.name,
+            "problem_file": str(args.problem),
+            "out_dir": str(out),
+            "starts": s["starts"],
+            "succeeded": s["succeeded"],
+            "verified": s["verified"],
+            "errors": s["errors"],
+            "resumed": s["resumed"],
+            "wall_time_s": s["wall_time_s"],
+            "seed": seed,
+            "backend": s["backend"],
+            "best_is_verified": result.best_verified is not None,
+            "best": {k: best.get(k) for k in _BEST_KEYS} if best else None,
+            "summary": s,
+        }
+        json.dump(doc, sys.stdout, default=str)
+        sys.stdout.write("\n")
+        sys.stdout.flush()
+    else:
+        print(_summary_text(pf, result, out))
+    if result.best_verified is None:
+        print(
+            f"{PROG}: no start verified ({s['succeeded']} of {s['starts']} ran to the end); "
+            "try more starts or looser bounds",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
+
+
+def _fmt(v: Any) -> str:
+    return f"{v:.6g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else str(v)
+
+
+def _summary_text(pf: Any, result: Any, out: Path) -> str:
+    """A readable report of a finished batch."""
+    import numpy as np
+
+    prob, s = pf.problem, result.summary
+    lines = [
+        f"problem {prob.name} ({pf.path})",
+        f"  {s['starts']} starts: {s['succeeded']} succeeded, {s['verified']} verified, "
+        f"{s['errors']} errors ({s['resumed']} resumed) in {s['wall_time_s']:.1f} s "
+        f"[{s['backend']}]",
+        f"  results in {out}/",
+    ]
+    best = result.best_verified or result.best_unverified
+    if best is None:
+        lines.append("no start produced a controller")
+        return "\n".join(lines)
+    tag = "verified" if result.best_verified is not None else "NOT verified (best unverified)"
+    lines.append(f"best: start {best['start']}, objective {_fmt(best.get('objective'))} ({tag})")
+    norms = (best.get("verification") or {}).get("norms", {})
+    width = max(len(r.name) for r in prob.requirements)
+    for r in prob.requirements:
+        value = best.get("constraints", {}).get(r.name, norms.get(r.name, "?"))
+        bound = f"< {_fmt(r.bound)}" if r.role == "constraint" else f"weight {_fmt(r.weight)}"
+        lines.append(f"  {r.name:<{width}}  {r.kind:<4}  {r.role:<10}  {_fmt(value):>10}  {bound}")
+    c = best.get("controller")
+    if c:
+        st = prob.structure
+        lines.append(f"controller ({st.kind}, order {st.order}):")
+        with np.printoptions(precision=5, suppress=False, linewidth=100):
+            for key in ("A", "B", "C", "D"):
+                M = np.array(c[key], dtype=float)
+                text = np.array2string(M, prefix=f"  {key} = ")
+                lines.append(f"  {key} = {text}")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------- parser
+
+COMMANDS: tuple[Callable[[Any], None], ...] = (_add_synth,)
+"""Parser registration functions, one per subcommand (``mackopt COMMAND --help``)."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``mackopt`` argument parser with every command of :data:`COMMANDS`."""
+    from . import __version__
+
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Data-driven robust flow control: structured H2/H-infinity synthesis.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for register in COMMANDS:
+        register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None, *, solver_factory: Callable | None = None) -> int:
+    """Run the command line ``argv`` (default: ``sys.argv[1:]``); returns the exit status.
+
+    ``solver_factory`` replaces the synthesis solver (tests).
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    args.solver_factory = solver_factory
+    try:
+        return int(args.handler(args))
+    except _user_errors() as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,23 @@
+"""Problem files: TOML descriptions of synthesis problems (see docs/problem-files.md)."""
+
+from .loader import (
+    DEFAULT_STARTS,
+    ProblemError,
+    ProblemFile,
+    RunSettings,
+    load_problem,
+    load_problem_file,
+    parse_problem,
+    parse_weight,
+)
+
+__all__ = [
+    "DEFAULT_STARTS",
+    "ProblemError",
+    "ProblemFile",
+    "RunSettings",
+    "load_problem",
+    "load_problem_file",
+    "parse_problem",
+    "parse_weight",
+]

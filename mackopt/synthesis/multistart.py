@@ -1,0 +1,812 @@
+"""Multi-start batches of structured synthesis solves: local processes or a Dask cluster.
+
+:func:`run_batch` runs ``n_starts`` independent solves of one :class:`SynthesisProblem`
+and keeps the best verified controller, like systune's ``RandomStart``:
+
+* start ``k`` begins at the ``k``-th user-given initial controller, for ``k`` below their
+  number, and at the solver's random point ``solver.initial_point(k, seed)`` otherwise, so
+  the same problem, seed and initial controllers always give the same starts;
+* ``jobs=1`` runs in this process; ``jobs>1`` (default: all cores) runs a
+  ``ProcessPoolExecutor`` ("forkserver" processes, else "spawn"; one BLAS/OpenMP
+  thread each) whose workers build the solver once and reuse it;
+  ``scheduler="tcp://host:8786"`` runs the starts on a Dask distributed cluster (a
+  solver cached per worker process, keyed by the problem fingerprint);
+* with ``out_dir``, each finished start is written at once, atomically, to
+  ``out_dir/starts/start_0007.json``; ``out_dir/batch.json`` holds the fingerprint of
+  the problem, seed, initial controllers and solver, and rerunning the same batch
+  resumes it: finished starts are loaded, not re-run. ``out_dir/summary.json`` is
+  written at the end;
+* an exception in a start, or a worker process dying in it, costs that start only: its
+  record gets ``status = "error"`` and the message.
+
+Problems are sent to workers as bytes (:func:`encode_problem`): python-control's
+StateSpace objects, used for requirement weights, do not pickle by themselves.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime as _dt
+import hashlib
+import io
+import json
+import multiprocessing
+import os
+import pickle
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import control
+import numpy as np
+
+from . import _worker
+from .plant import ss_matrices
+from .requirements import SynthesisProblem
+
+__all__ = [
+    "BatchError",
+    "BatchResult",
+    "run_batch",
+    "encode_problem",
+    "decode_problem",
+    "problem_fingerprint",
+    "load_records",
+]
+
+FORMAT = "mackopt-batch/1"
+_MAX_BLIND_CRASHES = 3
+
+
+class BatchError(ValueError):
+    """A batch that cannot run: output directory of another problem, bad arguments,
+    unreachable scheduler, solver that cannot be built in the workers..."""
+
+
+# ---------------------------------------------------------------------------- encoding
+
+
+class _ProblemPickler(pickle.Pickler):
+    """Pickler that turns python-control StateSpace objects into their matrices."""
+
+    def reducer_override(self, obj: Any) -> Any:
+        if isinstance(obj, control.StateSpace):
+            A, B, C, D = ss_matrices(obj)
+            return _worker._rebuild_ss, (A, B, C, D, obj.dt)
+        return NotImplemented
+
+
+def encode_problem(problem: SynthesisProblem) -> bytes:
+    """The problem as bytes that any worker process can unpickle."""
+    buf = io.BytesIO()
+    _ProblemPickler(buf, protocol=pickle.HIGHEST_PROTOCOL).dump(problem)
+    return buf.getvalue()
+
+
+def decode_problem(payload: bytes) -> SynthesisProblem:
+    """Inverse of :func:`encode_problem`."""
+    return _worker.decode_problem(payload)
+
+
+def _array_digest(a: Any) -> list:
+    arr = np.ascontiguousarray(np.asarray(a, dtype="<f8"))
+    return [list(arr.shape), hashlib.sha256(arr.tobytes()).hexdigest()[:32]]
+
+
+def _weight_digest(W: Any) -> list | None:
+    if W is None:
+        return None
+    return [_array_digest(M) for M in ss_matrices(W)]
+
+
+def problem_fingerprint(problem: SynthesisProblem) -> str:
+    """SHA-256 of everything that determines the solves of ``problem``.
+
+    Plant matrices, channels, structure, requirements (weights included), objective
+    combination, controller stability and solver options (``print_level`` excepted). The
+    problem's name and signal names do not count.
+    """
+    p = problem.plant
+    opts = dataclasses.asdict(problem.options)
+    opts.pop("print_level", None)
+    desc = {
+        "plant": {k: _array_digest(v) for k, v in p.matrices().items()},
+        "channels": {
+            name: [list(ch.w_idx), list(ch.z_idx)] for name, ch in sorted(p.channels.items())
+        },
+        "structure": dataclasses.asdict(problem.structure),
+        "requirements": [
+            {
+                "kind": r.kind,
+                "channel": r.channel,
+                "role": r.role,
+                "bound": r.bound,
+                "weight": r.weight,
+                "name": r.name,
+                "left": _weight_digest(r.left_weight),
+                "right": _weight_digest(r.right_weight),
+            }
+            for r in problem.requirements
+        ],
+        "combine": problem.combine,
+        "controller_stable": problem.controller_stable,
+        "options": opts,
+    }
+    text = json.dumps(desc, sort_keys=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+# ---------------------------------------------------------------------------- results
+
+
+@dataclass
+class BatchResult:
+    """Outcome of :func:`run_batch`.
+
+    ``records``: one dict per start, sorted by start index (the JSON records; errors
+    included). ``best_verified``: the verified record with the lowest objective, or None
+    when no start verified; ``best_unverified``: the unverified successful record with the
+    lowest objective (None if there is none). ``best`` is ``best_verified``.
+    ``summary``: ``starts``, ``succeeded`` (ran without an exception), ``verified``,
+    ``errors``, ``resumed``, ``wall_time_s``, ... (see :func:`run_batch`).
+    """
+
+    records: list[dict]
+    best_verified: dict | None
+    best_unverified: dict | None
+    n_verified: int
+    wall_time_s: float
+    summary: dict
+    out_dir: Path | None = None
+
+    @property
+    def best(self) -> dict | None:
+        """The best verified start (None when no start verified)."""
+        return self.best_verified
+
+    def best_controller(self, verified_only: bool = True) -> control.StateSpace | None:
+        """The best controller as a StateSpace (None if there is none)."""
+        rec = self.best_verified if verified_only else self.best_verified or self.best_unverified
+        if rec is None or not rec.get("controller"):
+            return None
+        return controller_from_record(rec)
+
+    def to_dict(self) -> dict:
+        """JSON-able form: the summary, best records and all records."""
+        return {
+            "summary": self.summary,
+            "best_verified": self.best_verified,
+            "best_unverified": self.best_unverified,
+            "records": self.records,
+        }
+
+
+def controller_from_record(rec: dict) -> control.StateSpace:
+    """The controller of a start record (``controller`` = {"A","B","C","D"} lists)."""
+    c = rec["controller"]
+    D = np.atleast_2d(np.asarray(c["D"], dtype=float))
+    nu, ny = D.shape
+    A = np.asarray(c["A"], dtype=float).reshape(-1, len(c["A"]) or 0)
+    n = A.shape[0]
+    B = np.asarray(c["B"], dtype=float).reshape(n, ny)
+    C = np.asarray(c["C"], dtype=float).reshape(nu, n)
+    return control.ss(A, B, C, D)
+
+
+def _objective(rec: dict) -> float | None:
+    v = rec.get("objective")
+    if isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v):
+        return float(v)
+    return None
+
+
+def _select(records: Sequence[dict], verified: bool) -> dict | None:
+    cands = [
+        r
+        for r in records
+        if r.get("status") == "ok"
+        and bool(r.get("verified")) is verified
+        and _objective(r) is not None
+    ]
+    if not cands:
+        return None
+    return min(cands, key=lambda r: (_objective(r), r["start"]))
+
+
+# ---------------------------------------------------------------------------- storage
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def _json_default(obj: Any) -> Any:
+    tolist = getattr(obj, "tolist", None)
+    if callable(tolist):
+        return tolist()
+    return repr(obj)
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    """Write ``obj`` as JSON to ``path`` atomically (temporary file + ``os.replace``)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with tmp.open("w", encoding="utf-8") as fh:
+            json.dump(obj, fh, indent=1, default=_json_default)
+            fh.write("\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def record_path(out_dir: str | Path, k: int) -> Path:
+    """Where the record of start ``k`` is written."""
+    return Path(out_dir) / "starts" / f"start_{k:04d}.json"
+
+
+def load_records(out_dir: str | Path) -> list[dict]:
+    """All readable start records of an output directory, sorted by start index."""
+    recs = []
+    for path in sorted((Path(out_dir) / "starts").glob("start_*.json")):
+        try:
+            rec = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            continue
+        if isinstance(rec, dict) and isinstance(rec.get("start"), int):
+            recs.append(rec)
+    return sorted(recs, key=lambda r: r["start"])
+
+
+class _Store:
+    """The output directory of a batch (or nothing when ``out_dir`` is None)."""
+
+    def __init__(self, out_dir: str | Path | None, meta: dict, log: Callable[[str], None]):
+        self.dir = Path(out_dir) if out_dir is not None else None
+        self.meta = meta
+        self.log = log
+
+    def open(self) -> None:
+        if self.dir is None:
+            return
+        path = self.dir / "batch.json"
+        if path.exists():
+            try:
+                old = json.loads(path.read_text(encoding="utf-8"))
+            except (OSError, json.JSONDecodeError) as exc:
+                raise BatchError(
+                    f"{path} is unreadable ({exc}); delete it or use another dir"
+                ) from None
+            if old.get("fingerprint") != self.meta["fingerprint"]:
+                parts = [
+                    name
+                    for name in ("problem_fingerprint", "seed", "initial", "solver")
+                    if old.get(name) != self.meta.get(name)
+                ]
+                what = ", ".join(p.replace("_fingerprint", "") for p in parts) or "fingerprint"
+                raise BatchError(
+                    f"{self.dir} holds the results of a different batch (differs in: {what}; "
+                    f"problem there: {old.get('problem')!r}); use another output directory "
+                    "or delete it"
+                )
+            meta = {**old, **self.meta, "created": old.get("created", _now())}
+        else:
+            meta = {**self.meta, "created": _now()}
+        meta["updated"] = _now()
+        write_json_atomic(path, meta)
+
+    def finished(self, n_starts: int, retry_errors: bool) -> dict[int, dict]:
+        if self.dir is None:
+            return {}
+        out: dict[int, dict] = {}
+        for path in sorted((self.dir / "starts").glob("start_*.json")):
+            try:
+                rec = json.loads(path.read_text(encoding="utf-8"))
+            except (OSError, json.JSONDecodeError) as exc:
+                self.log(f"warning: ignoring unreadable record {path} ({exc}); re-running it")
+                continue
+            k = rec.get("start") if isinstance(rec, dict) else None
+            if not isinstance(k, int) or rec.get("batch_fingerprint") != self.meta["fingerprint"]:
+                self.log(f"warning: ignoring {path}: not a record of this batch")
+                continue
+            if rec.get("status") not in ("ok", "error") or not 0 <= k < n_starts:
+                continue
+            if rec["status"] == "error" and retry_errors:
+                continue
+            out[k] = rec
+        return out
+
+    def write(self, rec: dict) -> None:
+        if self.dir is not None:
+            write_json_atomic(record_path(self.dir, rec["start"]), rec)
+
+    def write_summary(self, summary: dict, best: dict | None, best_unverified: dict | None):
+        if self.dir is not None:
+            write_json_atomic(
+                self.dir / "summary.json",
+                {"summary": summary, "best_verified": best, "best_unverified": best_unverified},
+            )
+
+
+# ---------------------------------------------------------------------------- progress
+
+
+def _format_line(rec: dict, done: int, total: int) -> str:
+    width = len(str(total))
+    head = f"[{done:>{width}}/{total}] start {rec['start']}: "
+    secs = rec.get("time_s", rec.get("wall_s"))
+    tail = f" ({secs:.1f} s)" if isinstance(secs, (int, float)) else ""
+    if rec.get("status") != "ok":
+        return head + f"error: {rec.get('error', '?')}" + tail
+    obj = _objective(rec)
+    text = f"objective {obj:.6g}" if obj is not None else f"objective {rec.get('objective')}"
+    if rec.get("verified"):
+        text += " verified"
+    else:
+        text += " NOT verified"
+        status = rec.get("ipopt_status")
+        if status:
+            text += f" ({status})"
+    return head + text + tail
+
+
+class _Sink:
+    """Receives finished records: stores, logs and collects them."""
+
+    def __init__(
+        self,
+        store: _Store,
+        records: dict[int, dict],
+        total: int,
+        log: Callable[[str], None] | None,
+        fingerprint: str,
+    ):
+        self.store = store
+        self.records = records
+        self.total = total
+        self.log = log
+        self.fingerprint = fingerprint
+        self.ran_records: list[dict] = []
+        self.successes = 0
+        self.crashes = 0
+
+    def __call__(self, rec: dict) -> None:
+        if rec.get("status") == "fatal":
+            exc = rec.get("exception")
+            if isinstance(exc, Exception):
+                raise exc
+            raise BatchError(rec.get("error", "the solver could not be built"))
+        rec.setdefault("objective", None)
+        rec.setdefault("verified", False)
+        rec["verified"] = bool(rec["verified"])
+        rec["batch_fingerprint"] = self.fingerprint
+        self.store.write(rec)
+        self.records[rec["start"]] = rec
+        self.ran_records.append(rec)
+        if rec.get("status") == "ok":
+            self.successes += 1
+        if self.log is not None:
+            self.log(_format_line(rec, len(self.records), self.total))
+
+
+def _error_record(k: int, origin: str, seed: int, message: str) -> dict:
+    return {
+        "start": k,
+        "status": "error",
+        "origin": origin,
+        "seed": seed,
+        "objective": None,
+        "verified": False,
+        "error": message,
+    }
+
+
+# ---------------------------------------------------------------------------- backends
+
+_Task = tuple[int, Any, str]  # (start index, theta0 or None, origin)
+
+
+@contextlib.contextmanager
+def _child_thread_env() -> Iterator[None]:
+    """Set OMP/OpenBLAS/MKL thread counts to 1 while worker processes are spawned.
+
+    Spawned children copy the environment when they start, so their NumPy/SciPy/CasADi
+    load with one thread each; this process's libraries are already loaded and are not
+    affected. The previous values are restored afterwards.
+    """
+    saved = {v: os.environ.get(v) for v in _worker.THREAD_ENV}
+    for v in _worker.THREAD_ENV:
+        os.environ[v] = "1"
+    try:
+        yield
+    finally:
+        for v, old in saved.items():
+            if old is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = old
+
+
+def _run_inprocess(
+    problem: SynthesisProblem, tasks: Sequence[_Task], seed: int, factory: Callable, sink: _Sink
+) -> None:
+    solver = factory(problem)
+    for k, theta0, origin in tasks:
+        sink(_worker.run_start(solver, k, theta0, seed, origin))
+
+
+def _mp_context() -> multiprocessing.context.BaseContext:
+    """ "forkserver" where available (workers fork from a server that has imported the
+    synthesis modules once: fast starts), else "spawn".
+
+    The server starts with this process's environment at its first use (in
+    :func:`_run_pool`, with the one-thread settings of :func:`_child_thread_env`) and
+    lives as long as this process; the preload list only applies if it is not yet running.
+    """
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["mackopt.synthesis._worker"])
+        return ctx
+    return multiprocessing.get_context("spawn")
+
+
+def _new_pool(ctx, n: int, payload: bytes, factory: Callable) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(
+        max_workers=n, mp_context=ctx, initializer=_worker.pool_init, initargs=(payload, factory)
+    )
+
+
+def _crash_record(task: _Task, seed: int, exc: BaseException) -> dict:
+    k, _, origin = task
+    return _error_record(
+        k, origin, seed, f"the worker process died while running this start ({exc})"
+    )
+
+
+def _run_pool(
+    payload: bytes,
+    tasks: Sequence[_Task],
+    seed: int,
+    factory: Callable,
+    jobs: int,
+    sink: _Sink,
+) -> None:
+    """Run the tasks on a process pool; a dying worker costs only the start it ran.
+
+    At most ``jobs`` tasks are in flight. When the pool breaks, the tasks that were in
+    flight are re-run one at a time in a one-worker pool: the one that kills its worker
+    again gets an error record, the others their normal results; then the batch goes on
+    with a new pool.
+    """
+    queue: deque[_Task] = deque(tasks)
+    with _child_thread_env():
+        ctx = _mp_context()
+        idle_rounds = 0
+        while queue:
+            before = len(sink.ran_records)
+            suspects = _pool_round(ctx, payload, queue, seed, factory, min(jobs, len(queue)), sink)
+            if suspects:
+                _run_isolated(ctx, payload, suspects, seed, factory, sink)
+            idle_rounds = 0 if len(sink.ran_records) > before else idle_rounds + 1
+            if idle_rounds >= 3:
+                raise BatchError("the worker process pool keeps breaking before any start runs")
+
+
+def _pool_round(ctx, payload, queue, seed, factory, n, sink) -> list[_Task]:
+    pool = _new_pool(ctx, n, payload, factory)
+    inflight: dict[Any, _Task] = {}
+    suspects: list[_Task] = []
+    clean = False
+    try:
+        while queue or inflight:
+            while queue and len(inflight) < n and not suspects:
+                task = queue.popleft()
+                try:
+                    fut = pool.submit(_worker.pool_task, task[0], task[1], seed, task[2])
+                except BrokenProcessPool:
+                    queue.appendleft(task)
+                    break
+                inflight[fut] = task
+            if not inflight:
+                break
+            done, _ = wait(inflight, return_when=FIRST_COMPLETED)
+            for fut in done:
+                task = inflight.pop(fut)
+                try:
+                    rec = fut.result()
+                except BrokenProcessPool:
+                    suspects.append(task)
+                    continue
+                except Exception as exc:  # e.g. a result that cannot be unpickled
+                    rec = _error_record(task[0], task[2], seed, f"{type(exc).__name__}: {exc}")
+                sink(rec)
+            if suspects and not inflight:
+                break
+        clean = True
+    finally:
+        pool.shutdown(wait=clean, cancel_futures=True)
+    return sorted(suspects)
+
+
+def _run_isolated(ctx, payload, suspects: list[_Task], seed, factory, sink: _Sink) -> None:
+    pool = None
+    try:
+        for task in suspects:
+            if pool is None:
+                pool = _new_pool(ctx, 1, payload, factory)
+            fut = pool.submit(_worker.pool_task, task[0], task[1], seed, task[2])
+            try:
+                rec = fut.result()
+            except BrokenProcessPool as exc:
+                rec = _crash_record(task, seed, exc)
+                sink.crashes += 1
+                pool.shutdown(wait=True)
+                pool = None
+            except Exception as exc:
+                rec = _error_record(task[0], task[2], seed, f"{type(exc).__name__}: {exc}")
+            sink(rec)
+            if sink.crashes >= _MAX_BLIND_CRASHES and sink.successes == 0:
+                raise BatchError(
+                    f"worker processes died in {sink.crashes} starts and no start has "
+                    "succeeded: the solver probably crashes, or the solver factory cannot be "
+                    "imported in worker processes (define it in a module); try jobs=1"
+                )
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_dask(
+    payload: bytes,
+    fingerprint: str,
+    tasks: Sequence[_Task],
+    seed: int,
+    factory: Callable,
+    scheduler: Any,
+    sink: _Sink,
+) -> None:
+    try:
+        import distributed
+    except ImportError as exc:
+        raise BatchError(
+            f"a Dask scheduler needs dask[distributed] (pip install 'mackopt[dask]'): {exc}"
+        ) from None
+    own = isinstance(scheduler, str)
+    if own:
+        try:
+            client = distributed.Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise BatchError(
+                f"cannot connect to the Dask scheduler at {scheduler}: {exc}"
+            ) from None
+    else:
+        client = scheduler
+    futures: dict[Any, _Task] = {}
+    try:
+        data = client.scatter(payload, broadcast=True, hash=False)
+        tag = os.urandom(4).hex()
+        for task in tasks:
+            k, theta0, origin = task
+            fut = client.submit(
+                _worker.dask_task,
+                data,
+                fingerprint,
+                factory,
+                k,
+                theta0,
+                seed,
+                origin,
+                key=f"mackopt-start-{k:04d}-{tag}",
+                pure=False,
+            )
+            futures[fut] = task
+        for fut in distributed.as_completed(list(futures)):
+            task = futures[fut]
+            try:
+                rec = fut.result()
+            except distributed.KilledWorker as exc:
+                rec = _crash_record(task, seed, exc)
+            except (OSError, TimeoutError) as exc:
+                raise BatchError(f"lost the Dask cluster: {type(exc).__name__}: {exc}") from None
+            except Exception as exc:
+                if type(exc).__name__ == "CancelledError":
+                    raise BatchError(f"Dask cancelled start {task[0]}: {exc}") from None
+                rec = _error_record(task[0], task[2], seed, f"{type(exc).__name__}: {exc}")
+            sink(rec)
+    finally:
+        pending = [f for f in futures if not f.done()]
+        if pending:
+            with contextlib.suppress(Exception):
+                client.cancel(pending)
+        if own:
+            client.close()
+
+
+# ---------------------------------------------------------------------------- entry point
+
+
+def _default_factory() -> Callable:
+    from .nlp import SynthesisSolver  # lazy: the NLP module is heavy
+
+    return SynthesisSolver
+
+
+def _initial_theta(problem: SynthesisProblem, K: Any, i: int) -> np.ndarray:
+    s = problem.structure
+    if isinstance(K, (control.StateSpace, control.TransferFunction)):
+        return s.params_from_ss(control.ss(K))
+    if isinstance(K, dict):
+        return s.params_from_ss(control.ss(K["A"], K["B"], K["C"], K["D"]))
+    theta = np.asarray(K, dtype=float).ravel()
+    if theta.size != s.n_params:
+        raise BatchError(
+            f"initial point {i} has {theta.size} parameters; the structure has {s.n_params}"
+        )
+    return theta
+
+
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def _cpu_count() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def run_batch(
+    problem: SynthesisProblem,
+    n_starts: int,
+    seed: int = 0,
+    jobs: int | None = None,
+    scheduler: Any = None,
+    out_dir: str | Path | None = None,
+    initial: Sequence[Any] = (),
+    progress: bool | Callable[[str], None] = True,
+    solver_factory: Callable[[SynthesisProblem], Any] | None = None,
+    retry_errors: bool = False,
+) -> BatchResult:
+    """Run ``n_starts`` solves of ``problem`` and return the records and the best one.
+
+    Parameters
+    ----------
+    n_starts:
+        Total number of starts, the ``initial`` controllers included.
+    seed:
+        Seed of the random initial points: start ``k >= len(initial)`` begins at
+        ``solver.initial_point(k, seed)``.
+    jobs:
+        Local worker processes (default: the usable cores; 1: in this process, no pool).
+        Ignored with ``scheduler``.
+    scheduler:
+        Address of a Dask distributed scheduler (``"tcp://host:8786"``) or a
+        ``distributed.Client``: run the starts on that cluster.
+    out_dir:
+        Directory for ``batch.json``, ``starts/start_NNNN.json`` and ``summary.json``;
+        an existing directory of the same batch is resumed, one of another batch is a
+        :class:`BatchError`. None: keep nothing on disk.
+    initial:
+        Initial controllers, run first: parameter vectors of the structure,
+        python-control systems or dicts with A, B, C, D.
+    progress:
+        True: one line per finished start on stderr; a callable receives the lines.
+    solver_factory:
+        ``factory(problem)`` returns an object with ``initial_point(k, seed)`` and
+        ``solve(theta0) -> StartResult``; default :class:`mackopt.synthesis.nlp.SynthesisSolver`.
+        It must be picklable (a module-level class or function) for jobs > 1 and Dask.
+    retry_errors:
+        On resume, re-run the starts whose record has ``status = "error"``.
+    """
+    t_start = time.perf_counter()
+    if isinstance(n_starts, bool) or not isinstance(n_starts, (int, np.integer)) or n_starts < 1:
+        raise BatchError(f"n_starts must be a positive integer, got {n_starts!r}")
+    n_starts = int(n_starts)
+    if jobs is not None and (isinstance(jobs, bool) or int(jobs) < 1):
+        raise BatchError(f"jobs must be a positive integer, got {jobs!r}")
+    factory = solver_factory if solver_factory is not None else _default_factory()
+    log = _stderr if progress is True else (progress if callable(progress) else None)
+    thetas = [_initial_theta(problem, K, i) for i, K in enumerate(initial)]
+    if len(thetas) > n_starts:
+        raise BatchError(
+            f"{len(thetas)} initial controllers but only {n_starts} starts: "
+            "the initial controllers count as starts"
+        )
+
+    pfp = problem_fingerprint(problem)
+    init_digest = hashlib.sha256(json.dumps([t.tolist() for t in thetas]).encode()).hexdigest()[:32]
+    solver_name = _worker.factory_name(factory)
+    fp = hashlib.sha256(
+        json.dumps([FORMAT, pfp, int(seed), init_digest, solver_name]).encode()
+    ).hexdigest()
+    meta = {
+        "format": FORMAT,
+        "fingerprint": fp,
+        "problem_fingerprint": pfp,
+        "problem": problem.name,
+        "seed": int(seed),
+        "initial": init_digest,
+        "n_initial": len(thetas),
+        "solver": solver_name,
+        "n_starts": n_starts,
+    }
+    store = _Store(out_dir, meta, log or (lambda _line: None))
+    store.open()
+    records = store.finished(n_starts, retry_errors)
+    n_resumed = len(records)
+    if n_resumed and log is not None:
+        log(f"resuming {store.dir}: {n_resumed} of {n_starts} starts already finished")
+
+    tasks: list[_Task] = []
+    for k in range(n_starts):
+        if k in records:
+            continue
+        if k < len(thetas):
+            tasks.append((k, thetas[k], "initial"))
+        else:
+            tasks.append((k, None, "random"))
+
+    sink = _Sink(store, records, n_starts, log, fp)
+    if scheduler is not None:
+        backend = "dask"
+        n_workers = None
+    else:
+        n_workers = _cpu_count() if jobs is None else int(jobs)
+        backend = "in-process" if n_workers == 1 else "process-pool"
+    if tasks:
+        if backend == "dask":
+            _run_dask(encode_problem(problem), pfp, tasks, int(seed), factory, scheduler, sink)
+        elif backend == "in-process":
+            _run_inprocess(problem, tasks, int(seed), factory, sink)
+        else:
+            _run_pool(encode_problem(problem), tasks, int(seed), factory, n_workers, sink)
+
+    recs = [records[k] for k in sorted(records)]
+    best = _select(recs, verified=True)
+    best_unv = _select(recs, verified=False)
+    n_verified = sum(1 for r in recs if r.get("status") == "ok" and r.get("verified"))
+    wall = time.perf_counter() - t_start
+    summary = {
+        "problem": problem.name,
+        "starts": n_starts,
+        "finished": len(recs),
+        "succeeded": sum(1 for r in recs if r.get("status") == "ok"),
+        "verified": n_verified,
+        "errors": sum(1 for r in recs if r.get("status") == "error"),
+        "resumed": n_resumed,
+        "ran": len(sink.ran_records),
+        "wall_time_s": wall,
+        "solve_time_s": float(
+            sum(r.get("time_s") or r.get("wall_s") or 0.0 for r in sink.ran_records)
+        ),
+        "best_start": best["start"] if best else None,
+        "best_objective": _objective(best) if best else None,
+        "best_unverified_start": best_unv["start"] if best_unv else None,
+        "best_unverified_objective": _objective(best_unv) if best_unv else None,
+        "seed": int(seed),
+        "backend": backend,
+        "jobs": n_workers,
+        "out_dir": str(store.dir) if store.dir is not None else None,
+        "fingerprint": fp,
+    }
+    store.write_summary(summary, best, best_unv)
+    return BatchResult(
+        records=recs,
+        best_verified=best,
+        best_unverified=best_unv,
+        n_verified=n_verified,
+        wall_time_s=wall,
+        summary=summary,
+        out_dir=store.dir,
+    )

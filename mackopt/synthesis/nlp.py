@@ -1,0 +1,890 @@
+"""The structured mixed H2/H-infinity synthesis NLP, solved by IPOPT through CasADi.
+
+Decision variables: the controller parameters ``theta``, an epigraph variable ``tau`` (for
+``combine="max"``), one epigraph variable per H-infinity objective, the unknown Gramian
+entries of every H2 requirement (see :mod:`mackopt.synthesis.gramian`) and, when the
+controller must be stable and its structure does not reduce that to bounds, the Cholesky
+factor ``L`` of a Lyapunov certificate ``(Ak + a I) L L' + L L' (Ak + a I)' + I = 0``.
+
+H-infinity requirements are imposed on a frequency grid: for each grid point the
+closed-loop response ``G = P11 + P12 K (I - P22 K)^-1 P21`` of the weighted channel is
+built from the plant's numeric response (NLP parameters, so the grid can change without
+rebuilding) and the symbolic controller response ``K(jw)``. ``sigma_max(G) <= gamma`` is
+imposed exactly and smoothly as ``e_k(gamma^2 I - H) >= 0`` for the elementary symmetric
+functions of the eigenvalues of ``H = G G^H`` (or ``G^H G``, the smaller), obtained from
+traces of powers by Newton's identities.
+
+After each solve the controller is verified exactly (:mod:`.verify`); where an exact
+H-infinity norm exceeds its bound between grid points, the peak frequencies are added and
+the problem re-solved warm-started (adaptive grid).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import control
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from .cplx import CMat
+from .eliminated import EliminatedH2, H2Callback
+from .gramian import GramianH2
+from .plant import LFTPlant, ss_matrices
+from .requirements import Requirement, SynthesisProblem
+from .verify import Verification, _jsonable, hinf_norm, verify
+from .weighting import block_modal_transform, weighted_channel_plant
+
+__all__ = ["SynthesisSolver", "StartResult", "SolveError", "frequency_grid"]
+
+
+class SolveError(RuntimeError):
+    """Raised when a start cannot be set up (e.g. a destabilizing initial controller)."""
+
+
+def _sx(M: np.ndarray) -> ca.SX:
+    """Numeric matrix as SX keeping its zeros structural."""
+    M = np.atleast_2d(np.asarray(M, float))
+    if M.size == 0:
+        return ca.SX(*M.shape)
+    return ca.SX(ca.DM(sp.csc_matrix(M)))
+
+
+def closed_loop_sx(plant: LFTPlant, Ak, Bk, Ck, Dk, dk_zero: bool):
+    """Closed-loop (A, B, C, D) as SX of a numeric plant and a symbolic controller."""
+    A, B1, B2 = _sx(plant.A), _sx(plant.B1), _sx(plant.B2)
+    C1, C2 = _sx(plant.C1), _sx(plant.C2)
+    D11, D12, D21, D22 = _sx(plant.D11), _sx(plant.D12), _sx(plant.D21), _sx(plant.D22)
+    nu = plant.nu
+    if dk_zero or not np.any(plant.D22):
+        R = ca.SX.eye(nu)
+    else:
+        R = ca.inv(ca.SX.eye(nu) - ca.mtimes(Dk, D22))
+    Ux, Uk, Uw = ca.mtimes([R, Dk, C2]), ca.mtimes(R, Ck), ca.mtimes([R, Dk, D21])
+    Yx, Yk, Yw = C2 + ca.mtimes(D22, Ux), ca.mtimes(D22, Uk), D21 + ca.mtimes(D22, Uw)
+    Acl = ca.blockcat(
+        [[A + ca.mtimes(B2, Ux), ca.mtimes(B2, Uk)], [ca.mtimes(Bk, Yx), Ak + ca.mtimes(Bk, Yk)]]
+    )
+    Bcl = ca.vertcat(B1 + ca.mtimes(B2, Uw), ca.mtimes(Bk, Yw))
+    Ccl = ca.horzcat(C1 + ca.mtimes(D12, Ux), ca.mtimes(D12, Uk))
+    Dcl = D11 + ca.mtimes(D12, Uw)
+    return Acl, Bcl, Ccl, Dcl
+
+
+def _modal(plant: LFTPlant) -> LFTPlant:
+    """The plant in block-modal coordinates, round-off zeros made exact."""
+    T, Tinv, zero = block_modal_transform(plant.A)
+    p = plant.transformed(T, Tinv)
+    p.A[zero] = 0.0
+    return p
+
+
+def frequency_grid(problem: SynthesisProblem, n: int | None = None) -> np.ndarray:
+    """Default H-infinity grid (rad/s): log-spaced over the plant's and weights' dynamics,
+    plus the natural frequencies of their lightly damped poles."""
+    opts = problem.options
+    n = opts.grid_points if n is None else n
+    poles = [np.linalg.eigvals(problem.plant.A)] if problem.plant.nx else []
+    for r in problem.requirements:
+        for W in (r.left_weight, r.right_weight):
+            if W is not None and np.asarray(W.A).size:
+                poles.append(np.linalg.eigvals(np.asarray(W.A)))
+    ev = np.concatenate(poles) if poles else np.array([-1.0])
+    mag = np.abs(ev)
+    mag = mag[mag > 0] if np.any(mag > 0) else np.array([1.0])
+    if opts.grid_range is not None:
+        lo, hi = opts.grid_range
+    else:
+        lo, hi = mag.min() / 10.0, mag.max() * 10.0
+    res = []
+    for lam in ev:
+        if lam.imag > 0 and -lam.real < 0.5 * abs(lam):
+            wn = abs(lam)
+            bw = max(-lam.real, 1e-6 * wn)
+            res += [abs(lam.imag), wn - bw, wn + bw]
+    res = [w for w in res if lo <= w <= hi]
+    nlog = max(n - len(res), n // 2)
+    grid = np.unique(np.concatenate([np.geomspace(lo, hi, nlog - 1), np.array(res)]))
+    if grid.size > n - 1:
+        # keep the log grid and the resonances closest to it evenly
+        keep = np.unique(np.round(np.linspace(0, grid.size - 1, n - 1)).astype(int))
+        grid = grid[keep]
+    return np.concatenate([[0.0], grid])  # w = 0: static gains (low-frequency weights)
+
+
+@dataclass
+class StartResult:
+    """Outcome of one start (JSON-able through :meth:`to_dict`)."""
+
+    theta: np.ndarray
+    controller: control.StateSpace
+    objective: float
+    constraints: dict[str, float]
+    verified: bool
+    verification: Verification
+    ipopt_status: str
+    iterations: int
+    time_s: float
+    grid_rounds: int = 0
+    grid_size: int = 0
+    nlp_objective: float = float("nan")
+    history: list[dict] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        A, B, C, D = ss_matrices(self.controller)
+        return _jsonable(
+            {
+                "theta": np.asarray(self.theta).tolist(),
+                "controller": {
+                    "A": A.tolist(),
+                    "B": B.tolist(),
+                    "C": C.tolist(),
+                    "D": D.tolist(),
+                },
+                "objective": self.objective,
+                "constraints": self.constraints,
+                "verified": self.verified,
+                "verification": self.verification.to_dict(),
+                "ipopt_status": self.ipopt_status,
+                "iterations": self.iterations,
+                "time_s": self.time_s,
+                "grid_rounds": self.grid_rounds,
+                "grid_size": self.grid_size,
+                "history": self.history,
+            }
+        )
+
+
+class _HinfBlock:
+    """Grid constraints of one H-infinity requirement."""
+
+    def __init__(self, req: Requirement, wplant: LFTPlant, nslots: int):
+        self.req = req
+        self.wp = wplant
+        self.mz, self.mw = wplant.nz, wplant.nw
+        self.nu, self.ny = wplant.nu, wplant.ny
+        self.nslots = nslots
+        self.m = min(self.mz, self.mw)
+        # per slot: P11 (mz x mw), P12 (mz x nu), P21 (ny x mw), P22 (ny x nu), re and im
+        self.sizes = [
+            (self.mz, self.mw),
+            (self.mz, self.nu),
+            (self.ny, self.mw),
+            (self.ny, self.nu),
+        ]
+        self.per_slot = 2 * sum(r * c for r, c in self.sizes)
+        self.par = ca.SX.sym(f"grid_{req.name}", self.per_slot * nslots)
+
+    def slot_data(self, omega: np.ndarray) -> np.ndarray:
+        """Plant response data of every slot (cached per frequency)."""
+        omega = np.asarray(omega, float)
+        cache = self.__dict__.setdefault("_cache", {})
+        missing = np.array(sorted({float(w) for w in omega} - set(cache)), float)
+        if missing.size:
+            fresh = self._slot_data(missing)
+            for k, w in enumerate(missing):
+                cache[float(w)] = fresh[k * self.per_slot : (k + 1) * self.per_slot]
+        return np.concatenate([cache[float(w)] for w in omega])
+
+    def _slot_data(self, omega: np.ndarray) -> np.ndarray:
+        blocks = self.wp.frequency_blocks(omega)
+        out = []
+        for k in range(omega.size):
+            for key in ("P11", "P12", "P21", "P22"):
+                M = blocks[key][k]
+                out += [M.real.ravel(order="F"), M.imag.ravel(order="F")]
+        return np.concatenate(out) if out else np.zeros(0)
+
+    def slot_mats(self, d: ca.SX) -> list[CMat]:
+        off = 0
+        mats = []
+        for r, c in self.sizes:
+            n = r * c
+            re = ca.reshape(d[off : off + n], r, c)
+            off += n
+            im = ca.reshape(d[off : off + n], r, c)
+            off += n
+            mats.append(CMat(re, im))
+        return mats
+
+    def hermitian_from(self, d: ca.SX, Kjw: CMat) -> CMat:
+        P11, P12, P21, P22 = self.slot_mats(d)
+        M = CMat.eye(self.ny) - P22 @ Kjw
+        X = M.solve(P21)
+        G = P11 + P12 @ (Kjw @ X)
+        return G @ G.H() if self.mz <= self.mw else G.H() @ G
+
+
+@dataclass
+class _GridCall:
+    """Calls the mapped slot function on slices of the NLP's x and p (MX).
+
+    Outputs, slot after slot: the residuals of the lifted controller response, then the
+    constraint values of every H-infinity requirement.
+    """
+
+    fmap: ca.Function
+    nslots: int
+    n_theta: int
+    omega_off: int
+    lift_off: int
+    nlift: int
+    specs: list  # (block, data_off, g_off, gsc_off, bound)
+    rtol: float = 0.0
+    rs_off: int = 0
+
+    def __call__(self, x: ca.MX, p: ca.MX) -> ca.MX:
+        N = self.nslots
+        theta = ca.repmat(x[: self.n_theta], 1, N)
+        omega = p[self.omega_off : self.omega_off + N].T
+        if self.nlift:
+            lift = ca.reshape(x[self.lift_off : self.lift_off + self.nlift * N], self.nlift, N)
+        else:
+            lift = ca.MX(0, N)
+        datas, levs, nbs = [], [], []
+        for blk, data_off, g_off, gsc_off, bound in self.specs:
+            ps = blk.per_slot
+            datas.append(ca.reshape(p[data_off : data_off + ps * N], ps, N))
+            if g_off is not None:
+                levs.append(x[g_off] * p[gsc_off])
+                nbs.append(p[gsc_off])
+            else:
+                # tightened by hinf_rtol, so that the exact norm between grid points
+                # stays within bound * (1 + hinf_rtol)
+                lev_c = (bound * (1 - self.rtol)) ** 2
+                levs.append(ca.MX(lev_c))
+                nbs.append(ca.MX(lev_c))
+        data = ca.vertcat(*datas)
+        lev = ca.repmat(ca.vertcat(*levs), 1, N)
+        nb = ca.repmat(ca.vertcat(*nbs), 1, N)
+        rs = p[self.rs_off : self.rs_off + N].T
+        res, cons = self.fmap(theta, lift, omega, data, lev, nb, rs)
+        return ca.vertcat(ca.vec(res), ca.vec(cons))
+
+
+def _esym(M: CMat, m: int) -> list:
+    """Elementary symmetric functions e_1..e_m of the eigenvalues of Hermitian M."""
+    if m == 1:
+        return [M.re[0, 0]]
+    p = []
+    Pk = M
+    for i in range(m):
+        p.append(Pk.trace_re())
+        if i + 1 < m:
+            Pk = Pk @ M
+    e = [ca.SX(1.0)]
+    for k in range(1, m + 1):
+        s = ca.SX(0)
+        for i in range(1, k + 1):
+            s += (-1) ** (i - 1) * e[k - i] * p[i - 1]
+        e.append(s / k)
+    return e[1:]
+
+
+def _cluster(f: float) -> list[float]:
+    """Grid points added around an exact peak frequency (rad/s)."""
+    if f == 0:
+        return [0.0]
+    return [f * (1 + d) for d in (-4e-3, -1e-3, 0.0, 1e-3, 4e-3)]
+
+
+def _grid_peak(problem: SynthesisProblem, req: Requirement, K, omega: np.ndarray) -> float:
+    """Largest singular value of the weighted closed-loop channel over ``omega``."""
+    cl = weighted_channel_plant(problem.plant, req).closed_loop(K)
+    resp = np.asarray(cl(1j * np.asarray(omega))).reshape(cl.noutputs, cl.ninputs, -1)
+    return float(np.max(np.linalg.norm(resp.transpose(2, 0, 1), ord=2, axis=(1, 2))))
+
+
+class SynthesisSolver:
+    """Builds the NLP of a :class:`SynthesisProblem` once; :meth:`solve` runs one start.
+
+    Each start: warm start from the exact Gramians of the initial controller, IPOPT solve,
+    exact verification, adaptive grid refinement.
+    """
+
+    def __init__(self, problem: SynthesisProblem):
+        t0 = time.perf_counter()
+        self.problem = problem
+        opts = problem.options
+        s = problem.structure
+        self.structure = s
+        structured = opts.formulation == "gramian"
+        eliminated = opts.formulation == "eliminated"
+        theta = ca.SX.sym("theta", s.n_params)
+        self.theta = theta
+        Ak, Bk, Ck, Dk = s.matrices(theta)
+        dk_zero = s.strictly_proper and s.kind != "pid"
+        self._kfun = ca.Function("K", [theta], [Ak, Bk, Ck, Dk])
+
+        x_parts: list[ca.SX] = [theta]
+        p_parts: list[ca.SX] = []
+        g_parts: list[ca.SX] = []
+        lbg: list[np.ndarray] = []
+        ubg: list[np.ndarray] = []
+        lbx_parts: list[np.ndarray] = []
+        ubx_parts: list[np.ndarray] = []
+        lb, ub = s.bounds(problem.controller_stable, opts.controller_margin)
+        lbx_parts.append(lb)
+        ubx_parts.append(ub)
+
+        def add_g(expr, lo, hi):
+            n = expr.numel()
+            if n == 0:
+                return
+            g_parts.append(ca.vec(expr))
+            lbg.append(np.full(n, lo, float))
+            ubg.append(np.full(n, hi, float))
+
+        def x_off() -> int:
+            return int(sum(v.numel() for v in x_parts))
+
+        def p_off() -> int:
+            return int(sum(v.numel() for v in p_parts))
+
+        mx_terms: list = []  # (callable(x_mx, p_mx) -> MX, lbg, ubg): mapped grid constraints
+
+        t_scale = ca.SX.sym("t_scale")
+        p_parts.append(t_scale)
+        tau = ca.SX.sym("tau") if problem.combine == "max" else None
+        if tau is not None:
+            x_parts.append(tau)
+            lbx_parts.append(np.zeros(1))
+            ubx_parts.append(np.full(1, np.inf))
+
+        # ---------------- H2 requirements: Gramian equality constraints
+        self._h2: list[tuple[Requirement, GramianH2]] = []
+        f_terms = []
+        elim_channels: list = []
+        self._elim_reqs: list[Requirement] = []
+        for r in problem.requirements:
+            if r.kind != "h2":
+                continue
+            wp = weighted_channel_plant(problem.plant, r)
+            if structured:
+                wp = _modal(wp)
+            A, B, C, D = closed_loop_sx(wp, Ak, Bk, Ck, Dk, dk_zero)
+            self._check_feedthrough(r, D, theta)
+            if eliminated:
+                elim_channels.append((A, B, C))
+                self._elim_reqs.append(r)
+                if ca.depends_on(D, theta):
+                    add_g(ca.vec(D), 0.0, 0.0)
+                continue
+            gram = GramianH2(A, B, C, theta, structured=structured)
+            self._h2.append((r, gram))
+            x_parts.append(gram.p)
+            lo = np.full(gram.nv, -np.inf)
+            lo[gram.diag_var] = 0.0
+            lbx_parts.append(lo)
+            ubx_parts.append(np.full(gram.nv, np.inf))
+            p_parts += [gram.s, gram.q]
+            add_g(gram.residual, 0.0, 0.0)
+            if ca.depends_on(D, theta):
+                add_g(ca.vec(D), 0.0, 0.0)
+            J = gram.cost
+            if r.role == "objective":
+                if tau is not None:
+                    add_g(tau - r.weight**2 * J / t_scale, 0.0, np.inf)
+                else:
+                    f_terms.append(r.weight * J / t_scale)
+            else:
+                add_g(1.0 - J / r.bound**2, 0.0, np.inf)
+
+        self._elim = None
+        if elim_channels:
+            self._elim = EliminatedH2(elim_channels, theta)
+            self._elim_cb = H2Callback("h2", self._elim)
+            mx_terms_h2 = self._elim_terms(s.n_params, tau is not None)
+        else:
+            mx_terms_h2 = None
+
+        # ---------------- H-infinity requirements on the grid
+        self.grid = frequency_grid(problem)
+        n_hinf = sum(1 for r in problem.requirements if r.kind == "hinf")
+        n_extra = max(opts.adaptive_rounds, 0) * 5 * n_hinf
+        self.n_base = self.grid.size
+        self.nslots = self.n_base + n_extra
+        self.omega_par = ca.SX.sym("omega", self.nslots)
+        self._hinf: list[tuple[Requirement, _HinfBlock, ca.SX | None]] = []
+        hinf_reqs = [r for r in problem.requirements if r.kind == "hinf"]
+        grid_specs: list = []
+        omega_off = 0
+        if hinf_reqs:
+            omega_off = p_off()
+            p_parts.append(self.omega_par)
+        for r in hinf_reqs:
+            blk = _HinfBlock(r, weighted_channel_plant(problem.plant, r), self.nslots)
+            data_off = p_off()
+            p_parts.append(blk.par)
+            gvar = None
+            g_off = gsc_off = None
+            if r.role == "objective":
+                gvar = ca.SX.sym(f"g_{r.name}")
+                gsc = ca.SX.sym(f"gscale_{r.name}")
+                gsc_off = p_off()
+                p_parts.append(gsc)
+                g_off = x_off()
+                x_parts.append(gvar)
+                lbx_parts.append(np.zeros(1))
+                ubx_parts.append(np.full(1, np.inf))
+                level = gvar * gsc
+                if tau is not None:
+                    add_g(tau - r.weight**2 * level / t_scale, 0.0, np.inf)
+                else:
+                    f_terms.append(r.weight * level / t_scale)
+            self._hinf.append((r, blk, gvar))
+            grid_specs.append((blk, data_off, g_off, gsc_off, r.bound))
+        self._lift_off = None
+        if hinf_reqs:
+            # lifted controller responses X_k = (j w_k I - Ak)^-1 Bk, one block per slot
+            nlift = 2 * s.order * s.ny
+            self._lift_off = x_off()
+            self._nlift = nlift
+            if nlift:
+                lift = ca.SX.sym("X", nlift * self.nslots)
+                x_parts.append(lift)
+                lbx_parts.append(np.full(lift.numel(), -np.inf))
+                ubx_parts.append(np.full(lift.numel(), np.inf))
+            rs_off = p_off()
+            p_parts.append(ca.SX.sym("rs", self.nslots))
+            fslot = self._slot_function([g[0] for g in grid_specs])
+            call = _GridCall(
+                fslot.map(self.nslots),
+                self.nslots,
+                s.n_params,
+                omega_off,
+                self._lift_off,
+                nlift,
+                grid_specs,
+                opts.hinf_rtol,
+                rs_off,
+            )
+            n_res = nlift * self.nslots
+            n_con = sum(g[0].m for g in grid_specs) * self.nslots
+            lo = np.concatenate([np.zeros(n_res), np.zeros(n_con)])
+            hi = np.concatenate([np.zeros(n_res), np.full(n_con, np.inf)])
+            mx_terms.append((call, lo, hi))
+
+        # ---------------- controller stability certificate
+        self._cert = None
+        if s.needs_lyapunov_certificate(problem.controller_stable):
+            n = s.order
+            ltri = [(i, j) for i in range(n) for j in range(i + 1)]
+            lv = ca.SX.sym("L", len(ltri))
+            ls = ca.SX.sym("Lscale", len(ltri))
+            lq = ca.SX.sym("Lq", len(ltri))
+            L = ca.SX(n, n)
+            for k, (i, j) in enumerate(ltri):
+                L[i, j] = lv[k] * ls[k]
+            Q = ca.mtimes(L, L.T)
+            As = Ak + opts.controller_margin * ca.SX.eye(n)
+            R = ca.mtimes(As, Q) + ca.mtimes(Q, As.T) + ca.SX.eye(n)
+            res = ca.vertcat(*[R[i, j] for (i, j) in ltri]) / lq
+            x_parts.append(lv)
+            lo = np.full(len(ltri), -np.inf)
+            lo[[k for k, (i, j) in enumerate(ltri) if i == j]] = 1e-12
+            lbx_parts.append(lo)
+            ubx_parts.append(np.full(len(ltri), np.inf))
+            p_parts += [ls, lq]
+            add_g(res, 0.0, 0.0)
+            self._cert = (ltri, len(ltri))
+
+        if tau is not None:
+            f = tau
+        else:
+            f = ca.sum1(ca.vertcat(*f_terms)) if f_terms else ca.SX(0)
+        x = ca.vertcat(*x_parts)
+        p = ca.vertcat(*p_parts)
+        g = ca.vertcat(*g_parts) if g_parts else ca.SX(0, 1)
+        self.lbx, self.ubx = np.concatenate(lbx_parts), np.concatenate(ubx_parts)
+        lbg_all = list(lbg)
+        ubg_all = list(ubg)
+        # compact graph: the SX part is one function, each grid block a mapped function
+        fsx = ca.Function("core", [x, p], [f, g])
+        xm = ca.MX.sym("x", x.numel())
+        pm = ca.MX.sym("p", p.numel())
+        fm, gm = fsx(xm, pm)
+        gms = [gm]
+        if mx_terms_h2 is not None:
+            gcall, glo, ghi, fcall = mx_terms_h2
+            ge = gcall(xm, pm)
+            if ge.numel():
+                gms.append(ge)
+                lbg_all.append(glo)
+                ubg_all.append(ghi)
+            fm = fm + fcall(xm, pm)
+        for call, lo, hi in mx_terms:
+            gms.append(call(xm, pm))
+            lbg_all.append(lo)
+            ubg_all.append(hi)
+        gm = ca.vertcat(*gms)
+        self.nx, self.np_, self.ng = x.numel(), p.numel(), gm.numel()
+        self.lbg = np.concatenate(lbg_all) if lbg_all else np.zeros(0)
+        self.ubg = np.concatenate(ubg_all) if ubg_all else np.zeros(0)
+        ipopt = {
+            "ipopt.print_level": opts.print_level,
+            "ipopt.sb": "yes",
+            "print_time": False,
+            "show_eval_warnings": False,
+            "ipopt.tol": opts.tol,
+            "ipopt.max_iter": opts.max_iter,
+            "ipopt.mu_strategy": "adaptive",
+            "ipopt.hessian_approximation": opts.hessian,
+            "ipopt.bound_relax_factor": 0.0,
+            # stop in flat valleys (gains drifting with no real gain in the norms), as
+            # systune stops on a relative objective change
+            "ipopt.acceptable_tol": opts.acceptable_tol,
+            "ipopt.acceptable_iter": 10,
+            "ipopt.acceptable_obj_change_tol": opts.acceptable_obj_change,
+        }
+        ipopt.update({f"ipopt.{k}": v for k, v in opts.ipopt.items()})
+        self.nlp = {"x": xm, "p": pm, "f": fm, "g": gm}
+        self.solver = ca.nlpsol("synth", "ipopt", self.nlp, ipopt)
+        self._ipopt_opts = ipopt
+        self._warm_solver = None
+        self._tau = tau is not None
+        self.build_time_s = time.perf_counter() - t0
+        self.n_gram_unknowns = sum(gr.nv for _, gr in self._h2)
+
+    # ------------------------------------------------------------------ helpers
+    def _elim_terms(self, n_theta: int, has_tau: bool):
+        """MX constraints/objective of the eliminated H2 requirements."""
+        reqs = self._elim_reqs
+        cb = self._elim_cb
+        obj_idx = [i for i, r in enumerate(reqs) if r.role == "objective"]
+
+        def gcall(x, p):
+            J = cb(x[:n_theta])
+            t_scale = p[0]
+            out = []
+            for i, r in enumerate(reqs):
+                if r.role == "objective":
+                    if has_tau:
+                        out.append(x[n_theta] - r.weight**2 * J[i] / t_scale)
+                else:
+                    out.append(1.0 - J[i] / r.bound**2)
+            return ca.vertcat(*out) if out else ca.MX(0, 1)
+
+        def fcall(x, p):
+            if has_tau or not obj_idx:
+                return ca.MX(0)
+            J = cb(x[:n_theta])
+            return sum(reqs[i].weight * J[i] for i in obj_idx) / p[0]
+
+        n_g = sum(1 for r in reqs if r.role == "constraint" or has_tau)
+        return gcall, np.zeros(n_g), np.full(n_g, np.inf), fcall
+
+    def _slot_function(self, blocks: list[_HinfBlock]) -> ca.Function:
+        """At one grid point: residual of the lifted response (j w I - Ak) X - Bk and, for
+        each H-infinity requirement, e_k(level I - H)/norm_by >= 0 with K = Ck X + Dk."""
+        st = self.structure
+        n, ny = st.order, st.ny
+        th = ca.SX.sym("th", st.n_params)
+        lift = ca.SX.sym("X", 2 * n * ny)
+        w = ca.SX.sym("w")
+        d = ca.SX.sym("d", sum(b.per_slot for b in blocks))
+        lev = ca.SX.sym("lev", len(blocks))
+        nb = ca.SX.sym("nb", len(blocks))
+        rs = ca.SX.sym("rs")
+        Ak, Bk, Ck, Dk = st.matrices(th)
+        if n:
+            X = CMat(ca.reshape(lift[: n * ny], n, ny), ca.reshape(lift[n * ny :], n, ny))
+            R = CMat(-Ak, ca.SX.eye(n) * w) @ X - CMat(Bk)
+            res = ca.vertcat(ca.vec(R.re), ca.vec(R.im)) * rs
+            Kjw = CMat(Ck) @ X + CMat(Dk)
+        else:
+            res = ca.SX(0, 1)
+            Kjw = CMat(Dk)
+        cons = []
+        off = 0
+        for i, blk in enumerate(blocks):
+            H = blk.hermitian_from(d[off : off + blk.per_slot], Kjw)
+            off += blk.per_slot
+            M = CMat.eye(blk.m).scale(lev[i]) - H
+            cons += _esym(M.scale(1.0 / nb[i]), blk.m)
+        return ca.Function("slot", [th, lift, w, d, lev, nb, rs], [res, ca.vertcat(*cons)])
+
+    @staticmethod
+    def _check_feedthrough(r: Requirement, D: ca.SX, theta: ca.SX) -> None:
+        if D.numel() == 0:
+            return
+        f = ca.Function("D", [theta], [ca.densify(D)])
+        if not ca.depends_on(D, theta):
+            val = np.array(f(np.zeros(theta.numel())))
+            if np.any(val != 0):
+                raise SolveError(
+                    f"the H2 norm of {r.name} is infinite: the closed-loop channel has a "
+                    f"feedthrough D = {val.ravel()[:4]} that no controller of this structure "
+                    "can remove (use a strictly proper plant channel or an H-infinity goal)"
+                )
+
+    def controller(self, theta: np.ndarray) -> control.StateSpace:
+        Ak, Bk, Ck, Dk = (np.array(m) for m in self._kfun(theta))
+        return control.ss(Ak, Bk, Ck, Dk)
+
+    # ------------------------------------------------------------------ initial points
+    def plant_band(self) -> tuple[float, float]:
+        """Frequency band (rad/s) of the plant's resonant poles (damping ratio < 0.7; all
+        poles if none), from which random initial controller poles are drawn."""
+        A = self.problem.plant.A
+        ev = np.linalg.eigvals(A) if A.size else np.array([-1.0])
+        mag = np.abs(ev)
+        ok = mag > 0
+        res = ok & (-ev.real < 0.7 * mag)
+        sel = mag[res] if np.any(res) else (mag[ok] if np.any(ok) else np.array([1.0]))
+        return float(np.percentile(sel, 10)), float(np.percentile(sel, 90))
+
+    def _gain_scale(self) -> float:
+        p = self.problem.plant
+        grid = frequency_grid(self.problem, 60)
+        blk = p.frequency_blocks(grid)
+        n22 = np.max(np.linalg.norm(blk["P22"], ord=2, axis=(1, 2)))
+        n11 = np.max(np.linalg.norm(blk["P11"], ord=2, axis=(1, 2)))
+        n12 = np.max(np.linalg.norm(blk["P12"], ord=2, axis=(1, 2)))
+        n21 = np.max(np.linalg.norm(blk["P21"], ord=2, axis=(1, 2)))
+        cands = []
+        if n22 > 0:
+            cands.append(0.3 / n22)
+        if n12 > 0 and n21 > 0 and n11 > 0:
+            cands.append(0.3 * n11 / (n12 * n21))
+        return float(min(cands)) if cands else 1.0
+
+    def initial_point(self, k: int, seed: int = 0) -> np.ndarray:
+        """Start ``k`` of a seeded batch: a random stable controller that stabilizes the
+        loop (and is stable if required). Deterministic in (k, seed)."""
+        rng = np.random.default_rng([seed, k])
+        band = self.plant_band()
+        gain = self._gain_scale()
+        s = self.structure
+        for _ in range(60):
+            theta = s.random_params(rng, band, gain)
+            if self._acceptable(theta):
+                return theta
+            gain *= 0.7
+        raise SolveError(
+            "no random initial controller stabilizes the loop (the plant may be open-loop "
+            "unstable): give initial controllers ([starts].initial)"
+        )
+
+    def _acceptable(self, theta: np.ndarray) -> bool:
+        K = self.controller(theta)
+        cl = self.problem.plant.closed_loop(K)
+        A = np.asarray(cl.A)
+        if A.size and np.max(np.linalg.eigvals(A).real) >= -self.problem.options.stability_margin:
+            return False
+        if self.problem.controller_stable and np.asarray(K.A).size:
+            if (
+                np.max(np.linalg.eigvals(np.asarray(K.A)).real)
+                >= -self.problem.options.controller_margin
+            ):
+                return False
+        return True
+
+    # ------------------------------------------------------------------ one start
+    def _resolver(self):
+        """Solver for the adaptive-grid re-solves (IPOPT warm start of primal and duals)."""
+        if self._warm_solver is None:
+            opts = dict(self._ipopt_opts)
+            opts.update(
+                {
+                    "ipopt.warm_start_init_point": "yes",
+                    "ipopt.warm_start_bound_push": 1e-9,
+                    "ipopt.warm_start_mult_bound_push": 1e-9,
+                    "ipopt.mu_init": 1e-6,
+                }
+            )
+            self._warm_solver = ca.nlpsol("synth_warm", "ipopt", self.nlp, opts)
+        return self._warm_solver
+
+    def _warm(self, theta0: np.ndarray, omega: np.ndarray):
+        """x0 and p for IPOPT from a controller: exact Gramians, scalings, grid data."""
+        prob = self.problem
+        K = self.controller(theta0)
+        x_parts = [np.asarray(theta0, float)]
+        p_parts = []
+        level = []
+        h2vals = {}
+        gram_parts = []
+        for r, gram in self._h2:
+            try:
+                p0, s, q = gram.warm_start(theta0)
+            except ValueError as exc:
+                raise SolveError(str(exc)) from None
+            gram_parts.append((p0, s, q))
+            J0 = float(
+                np.sum(
+                    np.array(
+                        ca.Function("J", [self.theta, gram.p, gram.s], [gram.cost])(theta0, p0, s)
+                    )
+                )
+            )
+            h2vals[r.name] = J0
+            if r.role == "objective":
+                level.append(r.weight**2 * J0)
+        if self._elim is not None:
+            Jv, _ = self._elim.evaluate(np.asarray(theta0, float))
+            if not np.all(np.isfinite(Jv)):
+                raise SolveError("initial controller does not stabilize the loop")
+            for r, J0 in zip(self._elim_reqs, Jv, strict=True):
+                h2vals[r.name] = float(J0)
+                if r.role == "objective":
+                    level.append(r.weight**2 * float(J0))
+        hinf0 = {}
+        for r, _blk, gvar in self._hinf:
+            if gvar is None:
+                continue
+            v, _ = hinf_norm(weighted_channel_plant(prob.plant, r).closed_loop(K))
+            if not np.isfinite(v):
+                raise SolveError("initial controller does not stabilize the loop")
+            hinf0[r.name] = v
+            if gvar is not None:
+                level.append(r.weight**2 * (1.02 * v) ** 2)
+        t_scale = max(level) if level else 1.0
+        if prob.combine == "sum":
+            t_scale = sum(level) if level else 1.0
+        t_scale = max(t_scale, 1e-300)
+        p_parts.append(np.array([t_scale]))
+        if self._tau:
+            x_parts.append(np.array([1.05 * max(level) / t_scale]))
+        for p0, s, q in gram_parts:
+            x_parts.append(p0)
+            p_parts += [s, q]
+        if self._hinf:
+            p_parts.append(omega)
+        for r, blk, gvar in self._hinf:
+            p_parts.append(blk.slot_data(omega))
+            if gvar is not None:
+                gsc = (1.02 * hinf0[r.name]) ** 2
+                p_parts.append(np.array([gsc]))
+                x_parts.append(np.array([1.0]))
+        if self._hinf:
+            # residual scale of the lifted responses: 1 / (|w| + spectral size of Ak)
+            Ak = np.asarray(K.A)
+            size = np.max(np.abs(np.linalg.eigvals(Ak))) if Ak.size else 1.0
+            p_parts.append(1.0 / (np.abs(omega) + size))
+        if self._hinf and self._nlift:
+            Ak, Bk = np.asarray(K.A), np.asarray(K.B)
+            n = Ak.shape[0]
+            cols = []
+            for w in omega:
+                X0 = np.linalg.solve(1j * w * np.eye(n) - Ak, Bk)
+                cols.append(np.concatenate([X0.real.ravel(order="F"), X0.imag.ravel(order="F")]))
+            x_parts.append(np.concatenate(cols))
+        if self._cert is not None:
+            ltri, _ = self._cert
+            Ak = np.asarray(K.A)
+            n = Ak.shape[0]
+            As = Ak + prob.options.controller_margin * np.eye(n)
+            Q0 = sla.solve_continuous_lyapunov(As, -np.eye(n))
+            L0 = np.linalg.cholesky((Q0 + Q0.T) / 2)
+            ls = np.array([max(abs(L0[i, j]), 1e-3 * abs(L0[i, i])) for i, j in ltri])
+            lq = np.ones(len(ltri))
+            x_parts.append(np.array([L0[i, j] for i, j in ltri]) / ls)
+            p_parts += [ls, lq]
+        return np.concatenate(x_parts), np.concatenate(p_parts)
+
+    def solve(self, theta0: np.ndarray, omega: np.ndarray | None = None) -> StartResult:
+        """One start from ``theta0``: IPOPT, exact verification, adaptive grid."""
+        t0 = time.perf_counter()
+        prob = self.problem
+        opts = prob.options
+        if omega is None:
+            omega = self.grid
+        omega = np.asarray(omega, float)
+        base = omega[: self.n_base]
+        extra: list[float] = []
+        theta = np.asarray(theta0, float)
+        history = []
+        status, iters, fval = "not run", 0, float("nan")
+        ver: Verification | None = None
+        rounds = 0
+        sol: dict = {}
+        for rounds in range(opts.adaptive_rounds + 1):
+            slots = np.concatenate([base, np.array(extra, float)])
+            if slots.size < self.nslots:
+                slots = np.concatenate([slots, np.full(self.nslots - slots.size, base[-1])])
+            x0, p = self._warm(theta, slots)
+            args = dict(x0=x0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+            if rounds == 0:
+                solver = self.solver
+            else:
+                # re-solve on the refined grid, warm-started from the previous primal-dual point
+                solver = self._resolver()
+                args.update(x0=sol["x"], lam_x0=sol["lam_x"], lam_g0=sol["lam_g"])
+            sol = solver(**args)
+            st = solver.stats()
+            status = st.get("return_status", "unknown")
+            iters += int(st.get("iter_count", 0))
+            fval = float(sol["f"])
+            xs = np.array(sol["x"]).ravel()
+            cand = xs[: self.structure.n_params]
+            # keep the candidate only if it is a valid (stabilizing) controller
+            if self._acceptable(cand):
+                theta = cand
+            ver = verify(prob, self.controller(theta))
+            history.append(
+                {
+                    "round": rounds,
+                    "status": status,
+                    "iterations": int(st.get("iter_count", 0)),
+                    "grid": int(base.size + len(extra)),
+                    "objective": ver.objective,
+                    "verified": ver.verified,
+                }
+            )
+            bad = [
+                r
+                for r, _b, _g in self._hinf
+                if r.role == "constraint" and not ver.satisfied.get(r.name, True)
+            ]
+            # objectives: exact peak above the grid's value by more than rtol
+            new = []
+            for r in bad:
+                f = ver.peak_frequency[r.name]
+                if np.isfinite(f) and f >= 0:
+                    new += _cluster(f)
+            K = self.controller(theta)
+            for r, _b, _g in self._hinf:
+                if r.role == "objective" and ver.closed_loop_stable:
+                    f = ver.peak_frequency[r.name]
+                    on_grid = _grid_peak(prob, r, K, slots)
+                    if (
+                        np.isfinite(f)
+                        and f >= 0
+                        and ver.norms[r.name] > on_grid * (1 + opts.hinf_rtol)
+                    ):
+                        new += _cluster(f)
+            known = np.concatenate([base, extra])
+            new = [w for w in new if np.min(np.abs(known - w)) > 1e-9 * max(w, 1e-300)]
+            new = new[: self.nslots - self.n_base - len(extra)]
+            converged = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+            if (
+                not new
+                or not ver.closed_loop_stable
+                or not converged
+                or rounds == opts.adaptive_rounds
+            ):
+                break
+            extra += new
+        assert ver is not None
+        constraints = {
+            r.name: ver.norms[r.name] for r in prob.requirements if r.role == "constraint"
+        }
+        return StartResult(
+            theta=theta,
+            controller=self.controller(theta),
+            objective=ver.objective,
+            constraints=constraints,
+            verified=ver.verified,
+            verification=ver,
+            ipopt_status=status,
+            iterations=iters,
+            time_s=time.perf_counter() - t0,
+            grid_rounds=rounds,
+            grid_size=int(base.size + len(extra)),
+            nlp_objective=fval,
+            history=history,
+        )

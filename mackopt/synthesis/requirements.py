@@ -1,0 +1,227 @@
+"""Design requirements (systune-like tuning goals) and the synthesis problem.
+
+A requirement constrains or minimizes a norm of one closed-loop channel:
+
+* ``kind="h2"``: ``||W_L G W_R||_2`` (G strictly proper in closed loop);
+* ``kind="hinf"``: ``||W_L G W_R||_inf``,
+
+with ``W_L``/``W_R`` constant gains or LTI weights (python-control StateSpace /
+TransferFunction, stable, no pole on the imaginary axis). ``role="constraint"`` means the
+hard bound ``norm < bound``; ``role="objective"`` means the norm enters the objective:
+with ``combine="max"`` the maximum of ``weight * norm`` over objectives is minimized (an
+epigraph variable), with ``combine="sum"`` the sum of ``weight * norm**2``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+
+from .plant import LFTPlant, PlantError, ss_matrices
+from .structures import ControllerStructure
+
+__all__ = [
+    "Requirement",
+    "SolverOptions",
+    "SynthesisProblem",
+    "RequirementError",
+    "as_weight",
+]
+
+
+FORMULATIONS = ("gramian", "eliminated", "gramian-full")
+
+
+class RequirementError(ValueError):
+    """Raised for an ill-posed requirement (unknown channel, bad weight, bad bound...)."""
+
+
+def as_weight(W, name: str = "weight") -> control.StateSpace | None:
+    """Normalize a weight: None (identity), a number, an array or an LTI system.
+
+    LTI weights must be stable and have no pole on (or numerically at) the imaginary axis.
+    """
+    if W is None:
+        return None
+    if isinstance(W, (int, float, np.floating, np.integer)):
+        return control.ss([], [], [], [[float(W)]])
+    if isinstance(W, (control.TransferFunction, control.StateSpace)):
+        sys = control.ss(W)
+    else:
+        D = np.atleast_2d(np.asarray(W, dtype=float))
+        return control.ss(np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((D.shape[0], 0)), D)
+    if sys.isdtime(strict=True):
+        raise RequirementError(f"{name} must be a continuous-time system")
+    A = np.asarray(sys.A)
+    if A.size:
+        ev = np.linalg.eigvals(A)
+        scale = max(1.0, float(np.max(np.abs(ev))))
+        on_axis = np.abs(ev.real) <= 1e-9 * scale
+        if np.any(on_axis):
+            raise RequirementError(
+                f"{name} has a pole on the imaginary axis at s = {ev[on_axis][0]:.4g}; "
+                "use a weight with poles strictly in the left half-plane"
+            )
+        if np.any(ev.real > 0):
+            raise RequirementError(f"{name} is unstable (pole at s = {ev[ev.real > 0][0]:.4g})")
+    return sys
+
+
+@dataclass
+class Requirement:
+    """One tuning goal on a closed-loop channel (see module docstring)."""
+
+    kind: str
+    channel: str
+    role: str = "objective"
+    bound: float | None = None
+    weight: float = 1.0
+    left_weight: object = None
+    right_weight: object = None
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("h2", "hinf"):
+            raise RequirementError(f"requirement kind must be 'h2' or 'hinf', got {self.kind!r}")
+        if self.role not in ("objective", "constraint"):
+            raise RequirementError(
+                f"requirement role must be 'objective' or 'constraint', got {self.role!r}"
+            )
+        if self.role == "constraint":
+            if self.bound is None:
+                raise RequirementError(
+                    f"constraint on channel {self.channel!r} needs a bound (norm < bound)"
+                )
+            if not np.isfinite(self.bound) or self.bound <= 0:
+                raise RequirementError(f"bound must be positive and finite, got {self.bound}")
+        if not self.weight > 0:
+            raise RequirementError(f"objective weight must be positive, got {self.weight}")
+        self.left_weight = as_weight(self.left_weight, f"left weight of {self.channel!r}")
+        self.right_weight = as_weight(self.right_weight, f"right weight of {self.channel!r}")
+        if not self.name:
+            self.name = f"{self.kind}:{self.channel}"
+
+    def weighted(self, G: control.StateSpace) -> control.StateSpace:
+        """``W_L G W_R`` as a StateSpace (numeric)."""
+        out = G
+        if self.right_weight is not None:
+            out = control.series(self.right_weight, out)
+        if self.left_weight is not None:
+            out = control.series(out, self.left_weight)
+        return out
+
+    def weight_response(self, omega: np.ndarray, side: str) -> np.ndarray | None:
+        """Frequency response of a weight on omega: (len(omega), rows, cols) or None."""
+        W = self.left_weight if side == "left" else self.right_weight
+        if W is None:
+            return None
+        resp = np.asarray(W(1j * np.asarray(omega)))
+        resp = resp.reshape(W.noutputs, W.ninputs, -1)
+        return resp.transpose(2, 0, 1)
+
+
+@dataclass
+class SolverOptions:
+    """Options of one synthesis solve.
+
+    ``formulation``: ``"eliminated"`` (default: Gramians by Lyapunov solves inside the graph,
+    adjoint gradient, second-order adjoint Hessian), ``"gramian"`` (Gramian equality
+    constraints, structure-exploiting, exact Hessian) or ``"gramian-full"`` (all Gramian
+    entries free: the straightforward formulation, kept as a reference).
+    ``grid_points``: frequencies of the H-infinity grid (log-spaced, plus the plant's and
+    weights' resonances and w = 0); ``grid_range``: (w_min, w_max) in rad/s, default from
+    the plant's poles. ``adaptive_rounds``: re-solves with frequencies added where the exact
+    norm exceeds a bound. ``hinf_rtol``: relative tolerance of the exact check (the grid
+    bounds are tightened by it). ``tol``: IPOPT's tolerance; the solve also stops once the
+    objective changes by less than ``acceptable_obj_change`` (relative) over 10 iterations
+    that meet ``acceptable_tol``. ``stability_margin``: closed-loop poles must satisfy
+    Re(s) < -margin (rad/s); ``controller_margin`` likewise for the controller when it must
+    be stable. ``hessian``: ``"exact"`` or ``"limited-memory"``.
+    """
+
+    formulation: str = "eliminated"
+    max_iter: int = 500
+    tol: float = 1e-7
+    acceptable_tol: float = 1e-4
+    acceptable_obj_change: float = 1e-5
+    grid_points: int = 200
+    grid_range: tuple[float, float] | None = None
+    adaptive_rounds: int = 4
+    hinf_rtol: float = 1e-3
+    stability_margin: float = 0.0
+    controller_margin: float = 0.0
+    hessian: str = "exact"
+    print_level: int = 0
+    ipopt: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.formulation not in FORMULATIONS:
+            raise RequirementError(
+                f"unknown formulation {self.formulation!r}; use one of {FORMULATIONS}"
+            )
+        if self.hessian not in ("exact", "limited-memory"):
+            raise RequirementError("hessian must be 'exact' or 'limited-memory'")
+        if self.grid_points < 10:
+            raise RequirementError("grid_points must be at least 10")
+
+
+@dataclass
+class SynthesisProblem:
+    """A structured synthesis problem: plant, controller structure, requirements."""
+
+    plant: LFTPlant
+    structure: ControllerStructure
+    requirements: list[Requirement]
+    combine: str = "max"
+    controller_stable: bool = False
+    options: SolverOptions = field(default_factory=SolverOptions)
+    name: str = "problem"
+
+    def __post_init__(self) -> None:
+        if self.combine not in ("max", "sum"):
+            raise RequirementError(f"combine must be 'max' or 'sum', got {self.combine!r}")
+        if not self.requirements:
+            raise RequirementError("a synthesis problem needs at least one requirement")
+        if not any(r.role == "objective" for r in self.requirements):
+            raise RequirementError("a synthesis problem needs at least one objective requirement")
+        p, s = self.plant, self.structure
+        if s.ny != p.ny or s.nu != p.nu:
+            raise RequirementError(
+                f"controller structure is {s.nu}x{s.ny} (outputs x inputs) but the plant has "
+                f"nu={p.nu} actuators and ny={p.ny} measurements"
+            )
+        names = set()
+        for r in self.requirements:
+            try:
+                ch = p.channel(r.channel)
+            except PlantError as exc:
+                raise RequirementError(str(exc)) from None
+            if r.name in names:
+                raise RequirementError(f"two requirements are named {r.name!r}")
+            names.add(r.name)
+            _check_weight_dims(r, len(ch.z_idx), len(ch.w_idx))
+        if self.controller_stable:
+            s.needs_lyapunov_certificate(True)  # raises for pid
+
+    def channel_sizes(self, r: Requirement) -> tuple[int, int]:
+        ch = self.plant.channel(r.channel)
+        return len(ch.z_idx), len(ch.w_idx)
+
+
+def _check_weight_dims(r: Requirement, nz: int, nw: int) -> None:
+    for side, W, need in (("left", r.left_weight, nz), ("right", r.right_weight, nw)):
+        if W is None:
+            continue
+        _, B, C, D = ss_matrices(W)
+        dim_in = D.shape[1]
+        dim_out = D.shape[0]
+        if side == "left" and dim_in != need and not (dim_in == 1 and dim_out == 1):
+            raise RequirementError(
+                f"left weight of {r.name!r} takes {dim_in} inputs; channel has {need} outputs"
+            )
+        if side == "right" and dim_out != need and not (dim_in == 1 and dim_out == 1):
+            raise RequirementError(
+                f"right weight of {r.name!r} has {dim_out} outputs; channel has {need} inputs"
+            )

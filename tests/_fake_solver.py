@@ -1,0 +1,93 @@
+"""A fast, deterministic stand-in for ``SynthesisSolver`` (multistart and CLI tests).
+
+``FakeFactory(...)`` is picklable, so it works as ``solver_factory`` in worker processes
+and on Dask workers (this folder is on ``sys.path`` under pytest and spawned children
+inherit it). The solver knows the start index from the preceding ``initial_point`` call.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import time
+import uuid
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class FakeResult:
+    """What ``SynthesisSolver.solve`` returns, reduced to ``to_dict``."""
+
+    data: dict
+
+    def to_dict(self) -> dict:
+        return self.data
+
+
+@dataclass
+class FakeFactory:
+    """Builds :class:`FakeSolver`; the options select failures by start index.
+
+    ``raise_on``: starts whose solve raises; ``crash_on``: starts whose solve kills the
+    worker process (only outside the main process); ``verify_below``: objectives below it
+    are "verified"; ``build_error``: the constructor raises; ``calls``: start indices
+    solved (in-process runs only).
+    """
+
+    raise_on: tuple[int, ...] = ()
+    crash_on: tuple[int, ...] = ()
+    delay: float = 0.0
+    verify_below: float = 2.0
+    build_error: str | None = None
+    calls: list = field(default_factory=list)
+
+    def __call__(self, problem) -> FakeSolver:
+        return FakeSolver(problem, self)
+
+
+class FakeSolver:
+    """Objective ``1 + |theta0|^2 / n``; result theta ``theta0 / 2``."""
+
+    def __init__(self, problem, factory: FakeFactory) -> None:
+        if factory.build_error:
+            raise RuntimeError(factory.build_error)
+        self.problem = problem
+        self.f = factory
+        self.n = problem.structure.n_params
+        self.build_id = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        self._k: int | None = None
+
+    def initial_point(self, k: int, seed: int) -> np.ndarray:
+        self._k = k
+        return np.random.default_rng([seed, k]).normal(size=self.n)
+
+    def solve(self, theta0: np.ndarray) -> FakeResult:
+        k, self._k = self._k, None
+        self.f.calls.append(k)
+        if self.f.delay:
+            time.sleep(self.f.delay)
+        if k in self.f.crash_on:
+            if multiprocessing.parent_process() is None:
+                raise RuntimeError("FakeSolver refuses to kill the main process")
+            os._exit(3)
+        if k in self.f.raise_on:
+            raise ValueError(f"fake failure in start {k}")
+        theta = np.asarray(theta0, float) / 2
+        obj = float(1 + np.sum(np.asarray(theta0) ** 2) / self.n)
+        A, B, C, D = (np.asarray(m, float) for m in self.problem.structure.matrices(theta))
+        cons = {r.name: 0.5 * obj for r in self.problem.requirements if r.role == "constraint"}
+        return FakeResult(
+            {
+                "theta": theta.tolist(),
+                "controller": {"A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": D.tolist()},
+                "objective": obj,
+                "constraints": cons,
+                "verified": obj < self.f.verify_below,
+                "verification": {"build_id": self.build_id, "pid": os.getpid()},
+                "ipopt_status": "Solve_Succeeded",
+                "iterations": 7,
+                "time_s": 0.01,
+            }
+        )

@@ -1,0 +1,288 @@
+"""Synthesis engine against exact answers (VALIDATION.md section 5) and bad input."""
+
+from __future__ import annotations
+
+import casadi as ca
+import control
+import numpy as np
+import pytest
+
+from mackopt.synthesis import (
+    ControllerStructure,
+    LFTPlant,
+    PlantError,
+    Requirement,
+    RequirementError,
+    SolverOptions,
+    SynthesisProblem,
+    SynthesisSolver,
+    h2_norm,
+    hinf_norm,
+    noise_amplifier_plant,
+)
+from mackopt.synthesis.eliminated import EliminatedH2
+from mackopt.synthesis.gramian import GramianH2
+from mackopt.synthesis.nlp import _modal, closed_loop_sx
+from mackopt.synthesis.structures import StructureError
+from mackopt.synthesis.testcases import random_lft, small_noise_amplifier
+from mackopt.synthesis.weighting import weighted_channel_plant
+
+
+def _best(solver: SynthesisSolver, n: int, seed: int = 0):
+    results = [solver.solve(solver.initial_point(k, seed)) for k in range(n)]
+    ok = [r for r in results if r.verified]
+    assert ok, [r.verification.messages for r in results]
+    return min(ok, key=lambda r: r.objective)
+
+
+# --------------------------------------------------------------------------- exact optima
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_full_order_h2_reaches_riccati_optimum(seed):
+    """VALIDATION 5: full-order, full-structure H2 synthesis = control.h2syn (sb10hd)."""
+    plant = random_lft(nx=3, nw=2, nz=2, nu=1, ny=1, seed=seed)
+    K_opt = control.h2syn(plant.open_loop(), 1, 1)
+    ref = h2_norm(plant.closed_loop(K_opt))
+    st = ControllerStructure("full", plant.nx, 1, 1, strictly_proper=True)
+    prob = SynthesisProblem(plant, st, [Requirement("h2", "P")])
+    best = _best(SynthesisSolver(prob), 3, seed)
+    assert best.objective >= ref * (1 - 1e-6)  # nothing beats the Riccati optimum
+    assert best.objective == pytest.approx(ref, rel=1e-3)
+
+
+def test_gramian_and_eliminated_formulations_agree():
+    """The two H2 formulations are two methods for the same optimum."""
+    plant = random_lft(nx=3, nw=2, nz=2, nu=1, ny=1, seed=4)
+    ref = h2_norm(plant.closed_loop(control.h2syn(plant.open_loop(), 1, 1)))
+    st = ControllerStructure("full", 3, 1, 1, strictly_proper=True)
+    vals = {}
+    for form in ("gramian", "eliminated", "gramian-full"):
+        prob = SynthesisProblem(
+            plant, st, [Requirement("h2", "P")], options=SolverOptions(formulation=form)
+        )
+        vals[form] = _best(SynthesisSolver(prob), 2, 0).objective
+    for v in vals.values():
+        assert v == pytest.approx(ref, rel=1e-3)
+
+
+def test_full_order_hinf_never_below_hinfsyn_and_within_2_percent():
+    """VALIDATION 5: the structured H-infinity optimum is >= hinfsyn's gamma and approaches it."""
+    plant = random_lft(nx=2, nw=2, nz=2, nu=1, ny=1, seed=3)
+    _, _, gamma, _ = control.hinfsyn(plant.open_loop(), 1, 1)
+    st = ControllerStructure("full", 2, 1, 1, strictly_proper=False)
+    prob = SynthesisProblem(plant, st, [Requirement("hinf", "P")])
+    results = [SynthesisSolver(prob).solve(th) for th in _starts(prob, 4)]
+    verified = [r for r in results if r.verified]
+    assert verified
+    for r in verified:
+        assert r.objective >= gamma * (1 - 1e-4)
+    assert min(r.objective for r in verified) <= 1.02 * gamma
+
+
+def _starts(prob, n):
+    s = SynthesisSolver(prob)
+    return [s.initial_point(k, 0) for k in range(n)]
+
+
+def test_parrott_static_feedthrough():
+    """VALIDATION 5: min over static Dk of ||D11 + D12 Dk D21|| is Parrott's bound."""
+    rng = np.random.default_rng(7)
+    D11 = rng.normal(size=(3, 3))
+    D12 = rng.normal(size=(3, 1))
+    D21 = rng.normal(size=(1, 3))
+    e = np.zeros((0, 0))
+    plant = LFTPlant(
+        e,
+        np.zeros((0, 3)),
+        np.zeros((0, 1)),
+        np.zeros((3, 0)),
+        np.zeros((1, 0)),
+        D11,
+        D12,
+        D21,
+        np.zeros((1, 1)),
+    )
+    P12 = D12 @ np.linalg.pinv(D12)
+    P21 = np.linalg.pinv(D21) @ D21
+    parrott = max(
+        np.linalg.norm((np.eye(3) - P12) @ D11, 2), np.linalg.norm(D11 @ (np.eye(3) - P21), 2)
+    )
+    st = ControllerStructure("static", 0, 1, 1, strictly_proper=False)
+    prob = SynthesisProblem(plant, st, [Requirement("hinf", "P")])
+    best = _best(SynthesisSolver(prob), 3)
+    assert best.objective >= parrott * (1 - 1e-6)
+    assert best.objective == pytest.approx(parrott, rel=2e-3)
+
+
+def test_infeasible_bound_is_reported_not_returned():
+    """|S(j inf)| = 1 for a strictly proper K: the bound ||S|| < 0.9 cannot hold."""
+    rs = small_noise_amplifier()
+    plant = rs.plant()
+    st = ControllerStructure("tridiagonal", 3, 1, 1, strictly_proper=True)
+    reqs = [Requirement("h2", "z2"), Requirement("hinf", "S", role="constraint", bound=0.9)]
+    prob = SynthesisProblem(plant, st, reqs, options=SolverOptions(max_iter=150))
+    solver = SynthesisSolver(prob)
+    r = solver.solve(solver.initial_point(0, 0))
+    assert not r.verified
+    assert r.constraints["hinf:S"] > 0.9
+    assert any("hinf:S" in m for m in r.verification.messages)
+
+
+# --------------------------------------------------------------------------- the paper's set-up
+def test_noise_amplifier_feedback_verified_and_better_than_open_loop():
+    rs = small_noise_amplifier()
+    plant = rs.plant()
+    open_loop = {z: h2_norm(_open(plant, z)) for z in ("z1", "z2")}
+    st = ControllerStructure("tridiagonal", 3, 1, 1, strictly_proper=True)
+    WKS = control.tf([1.0], [1.0, 0.2])  # a low-frequency KS weight
+    reqs = [
+        Requirement("h2", "z1"),
+        Requirement("h2", "z2"),
+        Requirement("hinf", "S", role="constraint", bound=1.0, left_weight=0.5),
+        Requirement("hinf", "KS", role="constraint", bound=1.0, left_weight=WKS),
+    ]
+    prob = SynthesisProblem(plant, st, reqs, controller_stable=True)
+    best = _best(SynthesisSolver(prob), 3)
+    K = best.controller
+    # independent checks of what verification reports
+    assert np.max(np.linalg.eigvals(K.A).real) < 0
+    S = plant.closed_loop_channel(K, "S")
+    assert hinf_norm(S)[0] == pytest.approx(best.constraints["hinf:S"] / 0.5, rel=1e-6)
+    assert hinf_norm(S)[0] <= 2 * (1 + 1e-3)
+    assert best.objective < max(open_loop.values())
+    z2 = h2_norm(plant.closed_loop_channel(K, "z2"))
+    assert z2 == pytest.approx(best.verification.norms["h2:z2"], rel=1e-9)
+    assert best.objective == pytest.approx(
+        max(best.verification.norms["h2:z1"], best.verification.norms["h2:z2"])
+    )
+
+
+def _open(plant, z):
+    return plant.closed_loop_channel(control.ss([], [], [], [[0.0]]), z)
+
+
+def test_gramian_fixed_block_is_exact():
+    """Structured Gramian (fixed part precomputed) at the warm start equals the Lyapunov H2."""
+    rs = small_noise_amplifier()
+    plant = rs.plant()
+    st = ControllerStructure("tridiagonal", 3, 1, 1, True)
+    th = ca.SX.sym("th", st.n_params)
+    Ak, Bk, Ck, Dk = st.matrices(th)
+    req = Requirement("h2", "z2")
+    prob = SynthesisProblem(plant, st, [req])
+    theta0 = SynthesisSolver(prob).initial_point(0, 0)
+    wp = _modal(weighted_channel_plant(plant, req))
+    A, B, C, _ = closed_loop_sx(wp, Ak, Bk, Ck, Dk, True)
+    g_struct = GramianH2(A, B, C, th, structured=True)
+    g_full = GramianH2(A, B, C, th, structured=False)
+    assert len(g_struct.fixed_entries) > 0
+    assert g_struct.nv < g_full.nv
+    ref = h2_norm(plant.closed_loop_channel(st.to_ss(theta0), "z2")) ** 2
+    for g in (g_struct, g_full):
+        p0, s, q = g.warm_start(theta0)
+        f = ca.Function("J", [th, g.p, g.s], [g.cost])
+        assert float(f(theta0, p0, s)) == pytest.approx(ref, rel=1e-8)
+        res = ca.Function("r", [th, g.p, g.s, g.q], [g.residual])(theta0, p0, s, q)
+        assert np.max(np.abs(np.array(res))) < 1e-8
+
+
+@pytest.mark.parametrize(("kind", "sp"), [("tridiagonal", True), ("full", False), ("pid", False)])
+def test_eliminated_gradient_and_hessian_match_finite_differences(kind, sp):
+    rs = small_noise_amplifier()
+    plant = rs.plant()
+    st = ControllerStructure(kind, 3, 1, 1, sp)
+    th = ca.SX.sym("th", st.n_params)
+    Ak, Bk, Ck, Dk = st.matrices(th)
+    chans = []
+    for z in ("z1", "z2"):
+        wp = weighted_channel_plant(plant, Requirement("h2", z))
+        A, B, C, _ = closed_loop_sx(wp, Ak, Bk, Ck, Dk, sp)
+        chans.append((A, B, C))
+    ev = EliminatedH2(chans, th)
+    t0 = SynthesisSolver(SynthesisProblem(plant, st, [Requirement("h2", "z1")])).initial_point(1, 0)
+    J, G = (v.copy() for v in ev.evaluate(t0))
+    H = ev.hessian(t0).copy()
+    Gfd, Hfd = np.zeros_like(G), np.zeros_like(H)
+    for k in range(t0.size):
+        e = np.zeros(t0.size)
+        e[k] = 1e-6 * max(1.0, abs(t0[k]))
+        Jp, Gp = (v.copy() for v in ev.evaluate(t0 + e))
+        Jm, Gm = (v.copy() for v in ev.evaluate(t0 - e))
+        Gfd[:, k] = (Jp - Jm) / (2 * e[k])
+        Hfd[:, :, k] = (Gp - Gm) / (2 * e[k])
+    assert np.max(np.abs(G - Gfd)) <= 1e-6 * np.max(np.abs(G))
+    assert np.max(np.abs(H - Hfd)) <= 1e-5 * np.max(np.abs(H))
+    ref = h2_norm(plant.closed_loop_channel(st.to_ss(t0), "z1")) ** 2
+    assert J[0] == pytest.approx(ref, rel=1e-10)
+
+
+# --------------------------------------------------------------------------- structures
+@pytest.mark.parametrize("kind", ["full", "tridiagonal", "modal"])
+def test_structure_realizes_a_given_controller(kind):
+    K = control.ss(control.tf([1.0, 0.3, 2.0], [1.0, 0.4, 1.5, 0.2]))
+    st = ControllerStructure(kind, 3, 1, 1, strictly_proper=True)
+    theta = st.params_from_ss(K)
+    w = np.logspace(-2, 2, 25)
+    np.testing.assert_allclose(st.to_ss(theta)(1j * w), K(1j * w), rtol=1e-8)
+
+
+def test_pid_structure_is_pid_with_filter():
+    st = ControllerStructure("pid", 2, 1, 1, strictly_proper=False)
+    Kp, Ki, Kd, N = 1.3, 0.4, 0.2, 10.0
+    s = 1j * np.logspace(-2, 2, 9)
+    ref = Kp + Ki / s + Kd * s * N / (s + N)
+    np.testing.assert_allclose(st.to_ss([Kp, Ki, Kd, N])(s), ref, rtol=1e-10)
+
+
+def test_random_initial_controllers_are_stable_and_deterministic():
+    plant = small_noise_amplifier().plant()
+    st = ControllerStructure("tridiagonal", 5, 1, 1, True)
+    solver = SynthesisSolver(
+        SynthesisProblem(plant, st, [Requirement("h2", "z1")], controller_stable=True)
+    )
+    a, b = solver.initial_point(3, 11), solver.initial_point(3, 11)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, solver.initial_point(4, 11))
+    assert np.max(np.linalg.eigvals(st.to_ss(a).A).real) < 0
+
+
+# --------------------------------------------------------------------------- bad input
+def test_bad_input_errors_name_the_problem():
+    with pytest.raises(PlantError, match="square"):
+        LFTPlant(
+            np.ones((2, 3)),
+            *[np.zeros((2, 1))] * 2,
+            *[np.zeros((1, 2))] * 2,
+            *[np.zeros((1, 1))] * 4,
+        )
+    with pytest.raises(PlantError, match="B1 has 3 rows"):
+        LFTPlant(
+            np.eye(2),
+            np.zeros((3, 1)),
+            np.zeros((2, 1)),
+            np.zeros((1, 2)),
+            np.zeros((1, 2)),
+            *[np.zeros((1, 1))] * 4,
+        )
+    unstable = control.ss([[0.1]], [[1.0]], [[1.0]], [[0.0]])
+    stable = control.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])
+    with pytest.raises(PlantError, match="unstable"):
+        noise_amplifier_plant(stable, [stable], [stable], unstable)
+    plant = small_noise_amplifier().plant()
+    st = ControllerStructure("tridiagonal", 3, 1, 1, True)
+    with pytest.raises(RequirementError, match="unknown channel 'z9'"):
+        SynthesisProblem(plant, st, [Requirement("h2", "z9")])
+    with pytest.raises(RequirementError, match="imaginary axis"):
+        Requirement("hinf", "KS", role="constraint", bound=1.0, left_weight=control.tf([1], [1, 0]))
+    with pytest.raises(RequirementError, match="needs a bound"):
+        Requirement("hinf", "S", role="constraint")
+    with pytest.raises(RequirementError, match="controller structure is 2x1"):
+        SynthesisProblem(plant, ControllerStructure("full", 2, 1, 2), [Requirement("h2", "z1")])
+    with pytest.raises(StructureError, match="unknown controller structure"):
+        ControllerStructure("diagonal", 2)
+    with pytest.raises(StructureError, match="integrator"):
+        SynthesisProblem(
+            plant,
+            ControllerStructure("pid", 2, 1, 1, False),
+            [Requirement("h2", "z1")],
+            controller_stable=True,
+        )
