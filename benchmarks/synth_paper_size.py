@@ -55,6 +55,10 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+_ROOT = str(Path(__file__).resolve().parents[1])
+if _ROOT not in sys.path:  # run from a checkout without PYTHONPATH: use this checkout
+    sys.path.insert(0, _ROOT)
+
 from mackopt.synthesis import (  # noqa: E402
     ControllerStructure,
     Requirement,
@@ -662,7 +666,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--quick",
         action="store_true",
-        help="smoke check (< 3 min): 3 starts (IPOPT capped at 25 s each, loop budget 90 s), "
+        help="smoke check (< 3 min): 3 starts (IPOPT capped at 20 s per solve, loop budget 60 s), "
         "no batch, capped formulations at 60 s run side by side",
     )
     p.add_argument("--out", type=Path, default=None, help=f"JSON output (default {DEFAULT_OUT})")
@@ -675,8 +679,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.quick:
         args.starts, args.batch, args.full_cap_s = 3, 0, 60.0
         args.concurrent_caps = True
-        args.start_cap_s = args.start_cap_s or 25.0
-        args.loop_budget_s = args.loop_budget_s or 90.0
+        args.start_cap_s = args.start_cap_s or 20.0
+        args.loop_budget_s = args.loop_budget_s or 60.0
     if args.out is None:
         quick_out = DEFAULT_OUT.with_name(DEFAULT_OUT.stem + "_quick.json")
         args.out = quick_out if args.quick else DEFAULT_OUT

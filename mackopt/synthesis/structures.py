@@ -47,6 +47,7 @@ class ControllerStructure:
     ny: int = 1
     nu: int = 1
     strictly_proper: bool = True
+    fix_gauge: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in STRUCTURES:
@@ -87,7 +88,11 @@ class ControllerStructure:
 
     @property
     def n_fixed_b(self) -> int:
-        """Entries of Bk fixed to remove the similarity gauge (tridiagonal, modal)."""
+        """Entries of Bk fixed to remove the similarity gauge (tridiagonal, modal; only with
+        ``fix_gauge``: it removes flat directions but can make the remaining parameters
+        badly scaled, and was measured slower on the paper-size problem)."""
+        if not self.fix_gauge:
+            return 0
         return self.order if self.kind in ("tridiagonal", "modal") else 0
 
     def _fixed_b(self, i: int) -> float:
@@ -289,9 +294,9 @@ class ControllerStructure:
             return D.ravel().copy()
         if self.kind in ("tridiagonal", "modal"):
             A, B, C = _real_modal(A, B, C, modal=self.kind == "modal")
-            if self.kind == "modal":
+            if self.n_fixed_b and self.kind == "modal":
                 A, B, C = _fix_gauge(A, B, C)
-            else:  # a diagonal similarity keeps A tridiagonal and makes B[:, 0] ones
+            elif self.n_fixed_b:  # a diagonal similarity keeps A tridiagonal, B[:, 0] ones
                 if np.any(B[:, 0] == 0):
                     raise StructureError("initial controller has a mode not driven by y[0]")
                 t = B[:, 0].copy()
