@@ -531,6 +531,7 @@ class SynthesisSolver:
             "show_eval_warnings": False,
             "ipopt.tol": opts.tol,
             "ipopt.max_iter": opts.max_iter,
+            "ipopt.max_wall_time": float(opts.max_wall_time_s),
             "ipopt.mu_strategy": "adaptive",
             "ipopt.hessian_approximation": opts.hessian,
             "ipopt.bound_relax_factor": 0.0,

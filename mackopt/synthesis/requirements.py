@@ -138,11 +138,13 @@ class SolverOptions:
     objective changes by less than ``acceptable_obj_change`` (relative) over 10 iterations
     that meet ``acceptable_tol``. ``stability_margin``: closed-loop poles must satisfy
     Re(s) < -margin (rad/s); ``controller_margin`` likewise for the controller when it must
-    be stable. ``hessian``: ``"exact"`` or ``"limited-memory"``.
+    be stable. ``hessian``: ``"exact"`` or ``"limited-memory"``. ``max_wall_time_s``: wall
+    time limit of one IPOPT solve (s).
     """
 
     formulation: str = "eliminated"
     max_iter: int = 500
+    max_wall_time_s: float = 120.0
     tol: float = 1e-7
     acceptable_tol: float = 1e-4
     acceptable_obj_change: float = 1e-5

@@ -73,17 +73,19 @@ def h2_norm(sys: Any) -> float:
     """H2 norm of a stable, strictly proper continuous-time system (Lyapunov solve).
 
     ``||G||_2 = sqrt(trace(C P C'))`` with ``A P + P A' + B B' = 0``; the unit of ``G``'s
-    input is taken as unit-intensity white noise (the paper's definition, eq. 3.2).
+    input is taken as unit-intensity white noise (the paper's definition, eq. 3.2). Unlike
+    :func:`mackopt.synthesis.verify.h2_norm` (which returns inf), raises when the norm is
+    infinite.
     """
-    A, B, C, D = ss_matrices(sys)
+    from .verify import h2_norm as _h2
+
+    _, _, _, D = ss_matrices(sys)
     if np.any(D != 0):
         raise PlantError("the H2 norm of a system with nonzero D is infinite")
-    if A.size == 0:
-        return 0.0
-    if np.max(np.linalg.eigvals(A).real) >= 0:
+    value = _h2(sys)
+    if not np.isfinite(value):
         raise PlantError("the H2 norm needs a stable system")
-    P = sla.solve_continuous_lyapunov(A, -B @ B.T)
-    return float(np.sqrt(max(np.trace(C @ P @ C.T), 0.0)))
+    return value
 
 
 def _psd_sqrt(X: np.ndarray) -> np.ndarray:
