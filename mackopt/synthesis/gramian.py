@@ -185,7 +185,6 @@ class GramianH2:
                 t += Aent[(b, k)] * P(a, k)
             res.append(t)
         self.residual = ca.vertcat(*res) / self.q if res else ca.SX(0, 1)
-        self.residual_raw = ca.vertcat(*res) if res else ca.SX(0, 1)
         # --- cost trace(C P C') -------------------------------------------------------
         CtC = ca.mtimes(C.T, C)
         cost = ca.SX(0)
