@@ -802,14 +802,16 @@ class SynthesisSolver:
         status, iters, fval = "not run", 0, float("nan")
         ver: Verification | None = None
         rounds = 0
+        restarts = 0
+        cold = True
         sol: dict = {}
-        for rounds in range(opts.adaptive_rounds + 1):
+        while True:
             slots = np.concatenate([base, np.array(extra, float)])
             if slots.size < self.nslots:
                 slots = np.concatenate([slots, np.full(self.nslots - slots.size, base[-1])])
             x0, p = self._warm(theta, slots)
             args = dict(x0=x0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
-            if rounds == 0:
+            if cold:
                 solver = self.solver
             else:
                 # re-solve on the refined grid, warm-started from the previous primal-dual point
@@ -829,6 +831,7 @@ class SynthesisSolver:
             history.append(
                 {
                     "round": rounds,
+                    "restart": restarts,
                     "status": status,
                     "iterations": int(st.get("iter_count", 0)),
                     "grid": int(base.size + len(extra)),
@@ -862,6 +865,11 @@ class SynthesisSolver:
             new = [w for w in new if np.min(np.abs(known - w)) > 1e-9 * max(w, 1e-300)]
             new = new[: self.nslots - self.n_base - len(extra)]
             converged = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+            if not converged and restarts < opts.restarts and ver.closed_loop_stable:
+                # a cold restart from the last stabilizing controller (fresh barrier)
+                restarts += 1
+                cold = True
+                continue
             if (
                 not new
                 or not ver.closed_loop_stable
@@ -870,6 +878,8 @@ class SynthesisSolver:
             ):
                 break
             extra += new
+            rounds += 1
+            cold = False
         assert ver is not None
         constraints = {
             r.name: ver.norms[r.name] for r in prob.requirements if r.role == "constraint"

@@ -139,12 +139,14 @@ class SolverOptions:
     that meet ``acceptable_tol``. ``stability_margin``: closed-loop poles must satisfy
     Re(s) < -margin (rad/s); ``controller_margin`` likewise for the controller when it must
     be stable. ``hessian``: ``"exact"`` or ``"limited-memory"``. ``max_wall_time_s``: wall
-    time limit of one IPOPT solve (s).
+    time limit of one IPOPT solve (s). ``restarts``: cold re-solves from the last
+    stabilizing controller when IPOPT stops without converging (``max_iter`` per solve).
     """
 
     formulation: str = "eliminated"
-    max_iter: int = 500
+    max_iter: int = 200
     max_wall_time_s: float = 120.0
+    restarts: int = 2
     tol: float = 1e-7
     acceptable_tol: float = 1e-4
     acceptable_obj_change: float = 1e-5
