@@ -286,3 +286,22 @@ def test_bad_input_errors_name_the_problem():
             [Requirement("h2", "z1")],
             controller_stable=True,
         )
+
+
+def test_controller_max_frequency_bounds_the_controller_poles():
+    """Bounds on Ak from the max-frequency option keep every pole inside |s| <= w_max."""
+    plant = small_noise_amplifier().plant()
+    st = ControllerStructure("tridiagonal", 3, 1, 1, True)
+    prob = SynthesisProblem(
+        plant,
+        st,
+        [Requirement("h2", "z2")],
+        controller_stable=True,
+        options=SolverOptions(controller_max_frequency=2.0, max_iter=100),
+    )
+    solver = SynthesisSolver(prob)
+    lb, ub = solver.lbx[: st.n_params], solver.ubx[: st.n_params]
+    assert np.all(ub[: st.n_a] == pytest.approx(2.0 / 3)) and np.all(np.isinf(ub[st.n_a :]))
+    r = solver.solve(solver.initial_point(0, 0))
+    assert np.max(np.abs(np.linalg.eigvals(r.controller.A))) <= 2.0 * (1 + 1e-9)
+    assert np.all(r.theta[: st.n_a] >= lb[: st.n_a] - 1e-9)

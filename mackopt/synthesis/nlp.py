@@ -326,7 +326,8 @@ class SynthesisSolver:
         ubg: list[np.ndarray] = []
         lbx_parts: list[np.ndarray] = []
         ubx_parts: list[np.ndarray] = []
-        lb, ub = s.bounds(problem.controller_stable, opts.controller_margin)
+        self.max_frequency = self._max_frequency()
+        lb, ub = s.bounds(problem.controller_stable, opts.controller_margin, self.max_frequency)
         lbx_parts.append(lb)
         ubx_parts.append(ub)
 
@@ -627,6 +628,11 @@ class SynthesisSolver:
         return control.ss(Ak, Bk, Ck, Dk)
 
     # ------------------------------------------------------------------ initial points
+    def _max_frequency(self) -> float | None:
+        """Bound on the controller's pole magnitudes (rad/s), None when not asked for."""
+        mf = self.problem.options.controller_max_frequency
+        return None if mf is None or mf <= 0 else float(mf)
+
     def plant_band(self) -> tuple[float, float]:
         """Frequency band (rad/s) of the plant's resonant poles (damping ratio < 0.7; all
         poles if none), from which random initial controller poles are drawn."""

@@ -141,12 +141,15 @@ class SolverOptions:
     be stable. ``hessian``: ``"exact"`` or ``"limited-memory"``. ``max_wall_time_s``: wall
     time limit of one IPOPT solve (s). ``restarts``: cold re-solves from the last
     stabilizing controller when IPOPT stops without converging (``max_iter`` per solve).
+    ``controller_max_frequency``: bound (rad/s) on the controller's pole magnitudes through
+    bounds on Ak (like systune's MaxFrequency); None (default) or 0: no bound.
     """
 
     formulation: str = "eliminated"
     max_iter: int = 200
     max_wall_time_s: float = 120.0
     restarts: int = 2
+    controller_max_frequency: float | None = None
     tol: float = 1e-7
     acceptable_tol: float = 1e-4
     acceptable_obj_change: float = 1e-5

@@ -204,10 +204,20 @@ class ControllerStructure:
         return control.ss(Ak, Bk, Ck, Dk)
 
     # ------------------------------------------------------------------ bounds
-    def bounds(self, stable: bool, margin: float) -> tuple[np.ndarray, np.ndarray]:
-        """Simple bounds on theta (modal stability, PID filter)."""
+    def bounds(
+        self, stable: bool, margin: float, max_frequency: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Simple bounds on theta (modal stability, PID filter) and, with ``max_frequency``
+        (rad/s), bounds on the entries of Ak that keep every controller pole inside
+        ``|s| <= max_frequency`` (Gershgorin: each entry within max_frequency / row width),
+        like systune's MaxFrequency."""
         lb = -np.inf * np.ones(self.n_params)
         ub = np.inf * np.ones(self.n_params)
+        if max_frequency is not None and self.n_a:
+            width = {"full": self.order, "tridiagonal": 3, "modal": 2}[self.kind]
+            c = max_frequency / width
+            lb[: self.n_a] = -c
+            ub[: self.n_a] = c
         if self.kind == "modal" and stable:
             n = self.order
             k = 0
