@@ -35,6 +35,7 @@ import scipy.linalg as sla
 from mackopt.romset import RomSet, RomSetError
 
 from .plant import LFTPlant, PlantError, ss_matrices
+from .verify import h2_norm as _lyapunov_h2
 
 __all__ = [
     "PAPER_ORDERS",
@@ -77,12 +78,10 @@ def h2_norm(sys: Any) -> float:
     :func:`mackopt.synthesis.verify.h2_norm` (which returns inf), raises when the norm is
     infinite.
     """
-    from .verify import h2_norm as _h2
-
     _, _, _, D = ss_matrices(sys)
     if np.any(D != 0):
         raise PlantError("the H2 norm of a system with nonzero D is infinite")
-    value = _h2(sys)
+    value = _lyapunov_h2(sys)
     if not np.isfinite(value):
         raise PlantError("the H2 norm needs a stable system")
     return value
