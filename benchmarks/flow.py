@@ -1,9 +1,12 @@
 """Linearized-NS foundation benchmark (issue 5, first increment): wall time and peak memory
 of the discrete base flow (Newton) and of one sparse LU per column ordering, for the mesh
-profiles, each measurement in its own process (peak RSS of that process).
+profiles, each measurement in its own process (peak RSS of that process); ``resolvent``
+(optimal gain at F = 0.237 on the paper's sub-domain, at the base flow) and ``impulse``
+(Crank-Nicolson impulse responses of B_w and B_u to the paper's sensors, ``--steps`` steps of
+h = 0.25 at the base flow: the per-step cost; a decayed record needs ~10^4 steps).
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python benchmarks/flow.py \
-        [--profiles coarse,default] [--max-gib 8]
+        [--profiles coarse,default] [--max-gib 8] [--tasks resolvent,impulse]
 
 A task whose predicted LU storage exceeds ``--max-gib`` is skipped with the prediction
 (banded fill measured on the coarse profile: about 18 (ny+1) entries per unknown with the
@@ -24,9 +27,10 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
 ORDERS = ("NATURAL", "COLAMD", "MMD_AT_PLUS_A")
+TASKS = ("jacobian", "base", "lu-real", "lu-complex", "resolvent", "impulse")
 
 
-def _child(task: str, profile: str, ordering: str) -> dict:
+def _child(task: str, profile: str, ordering: str, steps: int = 200) -> dict:
     import resource
 
     import numpy as np
@@ -50,6 +54,30 @@ def _child(task: str, profile: str, ordering: str) -> dict:
         out["history"] = [
             (s.iteration, s.res_max, s.t_jacobian, s.t_lu, s.lu_nnz) for s in bf.history
         ]
+    elif task in ("resolvent", "impulse"):
+        from mackopt.flow.forcing import (
+            PAPER_BU,
+            PAPER_BW,
+            PAPER_SENSORS,
+            forcing_vector,
+            wall_pressure_sensors,
+        )
+        from mackopt.flow.resolvent import chu_norm, resolvent_gain
+        from mackopt.flow.timestep import impulse_responses
+
+        bf = solve_base_flow(op, NewtonConfig(reuse_ratio=0.3, ordering=ordering))
+        A = op.jacobian(bf.z)
+        if task == "resolvent":
+            t = time.perf_counter()
+            r = resolvent_gain(A, chu_norm(op, bf.Q), 0.237, k=1, ordering=ordering)
+            out.update(t_resolvent=time.perf_counter() - t, t_lu=r.t_lu, t_arpack=r.t_arpack,
+                       n_apply=r.n_apply, gain=float(r.gains[0]))  # fmt: skip
+        else:
+            B = np.stack([forcing_vector(op, PAPER_BW), forcing_vector(op, PAPER_BU)], axis=1)
+            _, C = wall_pressure_sensors(op, bf.z, PAPER_SENSORS)
+            res = impulse_responses(A, B, C, 0.25, steps + 1, ordering=ordering, log_every=0)
+            out.update(t_lu=res.t_lu, t_steps=res.t_steps, steps=steps,
+                       t_per_step=res.t_steps / steps)  # fmt: skip
     elif task == "jacobian":
         t = time.perf_counter()
         J = op.jacobian(z)
@@ -75,10 +103,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profiles", default="coarse,default")
     ap.add_argument("--max-gib", type=float, default=8.0)
     ap.add_argument("--timeout", type=float, default=300.0, help="per task [s]")
+    ap.add_argument("--tasks", default=",".join(TASKS[:4]), help=f"subset of {TASKS}")
+    ap.add_argument("--steps", type=int, default=200, help="CN steps of the impulse task")
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
-        print(json.dumps(_child(*a.child)))
+        print(json.dumps(_child(*a.child, steps=a.steps)))
         return 0
     from mackopt.flow.mesh import mesh_profile
 
@@ -90,15 +120,19 @@ def main(argv: list[str] | None = None) -> int:
         nx, ny = cfg.shape
         n = 4 * (nx - 1) * (ny - 2)
         pred = 18.0 * ny * n * 12 / 2**30  # real factor entries x (8 B value + 4 B index)
-        tasks = [("jacobian", "NATURAL"), ("base", "NATURAL")]
-        tasks += [(t, o) for t in ("lu-real", "lu-complex") for o in ORDERS]
+        wanted = a.tasks.split(",")
+        tasks = [(t, "NATURAL") for t in ("jacobian", "base") if t in wanted]
+        tasks += [(t, o) for t in ("lu-real", "lu-complex") if t in wanted for o in ORDERS]
+        tasks += [(t, "NATURAL") for t in ("resolvent", "impulse") if t in wanted]
         for task, order in tasks:
-            big = task != "jacobian" and pred * (2 if task == "lu-complex" else 1) > a.max_gib
+            cplx = task in ("lu-complex", "resolvent")
+            big = task != "jacobian" and pred * (2 if cplx else 1) > a.max_gib
             if big:
                 why = f"predicted LU storage {pred:.1f} GiB (real) > {a.max_gib}"
                 rec = {"task": task, "profile": prof, "ordering": order, "n": n, "skipped": why}
             else:
-                cmd = [sys.executable, __file__, "--child", task, prof, order]
+                cmd = [sys.executable, __file__, "--steps", str(a.steps), "--child", task, prof,
+                       order]  # fmt: skip
                 try:
                     p = subprocess.run(cmd, capture_output=True, text=True, timeout=a.timeout)
                     if p.returncode == 0:
@@ -117,7 +151,9 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"{line}  lu {h[3]:.1f} s  nnz(LU) {h[4]:.3g}")
     out = Path(__file__).resolve().parent / "results"
     out.mkdir(exist_ok=True)
-    (out / "flow.json").write_text(json.dumps(results, indent=1))
+    tag = a.tasks.replace(",", "-")
+    name = "flow.json" if a.tasks == ",".join(TASKS[:4]) else f"flow-{tag}.json"
+    (out / name).write_text(json.dumps(results, indent=1))
     return 0
 
 

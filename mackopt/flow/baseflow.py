@@ -34,9 +34,11 @@ __all__ = ["BaseFlowConfig", "Profiles", "SimilarityBaseFlow", "sutherland_nd"]
 def sutherland_nd(g: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sutherland viscosity ``mu/mu_e`` and its first two derivatives in ``g = T/T_e``.
 
-    ``s = S/T_e``: ``mu = g^{3/2} (1 + s)/(g + s)``.
+    ``s = S/T_e``: ``mu = g^{3/2} (1 + s)/(g + s)``. Complex ``g`` stays complex (complex-step
+    differentiation); anything else is converted to float.
     """
-    g = np.asarray(g, dtype=float)
+    g = np.asarray(g)
+    g = g.astype(np.result_type(g.dtype, float), copy=False)
     k = 1.0 + s
     gs = g + s
     sq = np.sqrt(g)
