@@ -4,6 +4,8 @@ Commands:
 
 * ``mackopt synth PROBLEM.toml``: multi-start structured synthesis of a problem file
   (see ``docs/problem-files.md``).
+* ``mackopt gl data|romset|evaluate``: the Ginzburg-Landau benchmark: DATA.npz, identified
+  ROM set, evaluation of a controller on the full model (``docs/ginzburg-landau.md``).
 
 Each command is a ``_add_<name>(subparsers)`` function that registers its parser and sets
 ``handler`` (called with the parsed namespace; ``args.solver_factory`` carries the test
@@ -66,6 +68,9 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from .flow.gas import FlowError
 
     errors.append(FlowError)
+    from .analysis.closedloop import ClosedLoopError
+
+    errors.append(ClosedLoopError)
     return tuple(errors)
 
 
@@ -254,12 +259,92 @@ def _summary_text(pf: Any, result: Any, out: Path) -> str:
     return "\n".join(lines)
 
 
+# ---------------------------------------------------------------------------- gl
+
+
+def _add_gl(sub: Any) -> None:
+    p = sub.add_parser(
+        "gl",
+        help="Ginzburg-Landau benchmark: DATA.npz, identified ROM set, full-model evaluation",
+        description=(
+            "data: write the impulse responses (DATA.npz, docs/identification.md); romset: "
+            "identify them into a ROM set (docs/romset-format.md); evaluate: close the loop "
+            "of a controller (a start record or summary.json of `mackopt synth`) on the full "
+            "440-state model (docs/ginzburg-landau.md)."
+        ),
+    )
+    p.add_argument("action", choices=("data", "romset", "evaluate"))
+    p.add_argument("--setup", choices=("feedback", "feedforward"), default="feedback")
+    p.add_argument("--out", metavar="PATH", type=Path, help="file to write (data, romset)")
+    p.add_argument("--dt", type=float, default=0.5, help="sample time of the impulse data")
+    p.add_argument("--samples", type=_positive_int, default=1400, help="samples per response")
+    p.add_argument(
+        "--controller", metavar="JSON", type=Path, help="evaluate: start record or summary.json"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.set_defaults(handler=_gl)
+
+
+def _gl(args: argparse.Namespace) -> int:
+    import shlex
+
+    from .flow.ginzburg_landau import GinzburgLandau
+
+    gl = GinzburgLandau.for_setup(args.setup)
+    doc: dict[str, Any] = {"action": args.action, "setup": args.setup}
+    if args.action in ("data", "romset"):
+        if args.out is None:
+            raise _Fail(f"gl {args.action} needs --out")
+        if args.action == "data":
+            gl.write_data(args.out, args.dt, args.samples)
+            text = f"wrote {args.out}"
+        else:
+            command = (
+                f"mackopt gl romset --setup {args.setup} --out {shlex.quote(str(args.out))}"
+                f" --dt {args.dt:g} --samples {args.samples}"
+            )
+            res = gl.identify(args.dt, args.samples, command=command)
+            res.romset.save(args.out)
+            doc["total_order"] = res.romset.total_order
+            doc["fit_errors"] = {k: q.h2_error for k, q in res.quality.items()}
+            text = f"{res.romset.summary()}\nwrote {args.out}"
+        doc["out"] = str(args.out)
+    else:
+        from .analysis.closedloop import evaluate_controller
+        from .synthesis.multistart import controller_from_record
+
+        if args.controller is None:
+            raise _Fail("gl evaluate needs --controller JSON")
+        try:
+            rec = json.loads(args.controller.read_text())
+        except json.JSONDecodeError as exc:
+            raise _Fail(f"{args.controller}: not a JSON file: {exc}") from None
+        rec = rec.get("best_verified") or rec.get("best_unverified") or rec
+        if not isinstance(rec, dict) or not rec.get("controller"):
+            raise _Fail(f"{args.controller}: no controller record found")
+        ev = evaluate_controller(gl.state_space(), controller_from_record(rec), args.setup)
+        doc.update(ev.to_dict())
+        text = ev.summary()
+    if args.json:
+        json.dump(doc, sys.stdout, default=str)
+        sys.stdout.write("\n")
+    else:
+        print(text)
+    return 0
+
+
 # ---------------------------------------------------------------------------- parser
 
 from .flow.cli import add_lst, add_lst_map  # noqa: E402  (flow's parsers live with flow)
 from .ident.cli import add_ident  # noqa: E402  (ident's parser lives with ident)
 
-COMMANDS: tuple[Callable[[Any], None], ...] = (_add_synth, add_ident, add_lst, add_lst_map)
+COMMANDS: tuple[Callable[[Any], None], ...] = (
+    _add_synth,
+    add_ident,
+    add_lst,
+    add_lst_map,
+    _add_gl,
+)
 """Parser registration functions, one per subcommand (``mackopt COMMAND --help``)."""
 
 

@@ -27,7 +27,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.polynomial import hermite as npherm
 
-from mackopt.ident.data import IdentData
+from mackopt.ident.data import IdentConfig, IdentData, IdentResult, identify
 
 from .gas import FlowError
 
@@ -292,3 +292,35 @@ class GinzburgLandau:
     def write_data(self, path: str | Path, dt: float = 0.5, n_samples: int = 1400) -> Path:
         """Write DATA.npz (the format ``mackopt ident`` reads, see docs/identification.md)."""
         return self.ident_data(dt, n_samples).save(path)
+
+    def identify(
+        self,
+        dt: float = 0.5,
+        n_samples: int = 1400,
+        config: IdentConfig | None = None,
+        command: str = "",
+    ) -> IdentResult:
+        """The ROM set of this model: :func:`mackopt.ident.identify` of
+        :meth:`ident_data` (``dt``, ``n_samples``); the GL set-up (parameters, positions, N)
+        goes to ``romset.meta["ginzburg_landau"]`` and ``command`` to its provenance."""
+        res = identify(self.ident_data(dt, n_samples), config, command=command)
+        c = self.config
+        res.romset.meta["ginzburg_landau"] = {
+            "U": c.U, "c_u": c.c_u, "c_d": c.c_d, "mu0": c.mu0, "mu2": c.mu2, "n": c.n,
+            "sigma": c.sigma, "x_w": c.x_w, "x_u": c.x_u, "x_y": c.x_y,
+            "x_z": list(c.z_positions), "setup": c.setup, "dt": dt, "n_samples": int(n_samples),
+        }  # fmt: skip
+        res.romset.meta["description"] = (
+            f"Ginzburg-Landau benchmark ({c.setup}), identified from exact impulse responses"
+        )
+        return res
+
+    @classmethod
+    def for_setup(cls, setup: str = "feedback", **kw) -> GinzburgLandau:
+        """The default model of a set-up: ``GLConfig(**kw)`` (feedback) or
+        ``GLConfig.feedforward(**kw)``."""
+        if setup == "feedback":
+            return cls(GLConfig(**kw))
+        if setup == "feedforward":
+            return cls(GLConfig.feedforward(**kw))
+        raise FlowError(f"setup must be feedback or feedforward, got {setup!r}")

@@ -1,0 +1,485 @@
+"""Closed-loop evaluation of an LTI controller on a full linear flow model.
+
+Conventions
+-----------
+The *model* is the open-loop flow model with named signals, as
+:meth:`mackopt.flow.ginzburg_landau.GinzburgLandau.state_space` returns it (and as the
+compressible solver's model is meant to): a python-control ``StateSpace`` with inputs
+``w`` (disturbances) and ``u`` (actuators) and outputs ``y`` (estimation sensors) and
+``z_1..z_S`` (performance sensors). By default every input but ``u`` is a disturbance and
+every output but ``y`` a performance sensor.
+
+The controller ``K`` (``y -> u``) acts with **positive feedback** ``u = K y``, the
+convention of :mod:`mackopt.synthesis.plant` and of the ROM sets. A sensor noise ``n`` is
+added to the measurement, ``y_m = y + n``, as in
+:func:`~mackopt.synthesis.plant.noise_amplifier_plant`. Then, per set-up:
+
+* ``feedback``: ``y`` measures ``u``'s effect (``T_yu != 0``):
+  ``S = (I - T_yu K)^-1`` (``n -> y_m``), ``KS`` (``n -> u``),
+  ``T^c_zw = T_zw + T_zu K S T_yw``;
+* ``feedforward``: the measurement is taken as blind to ``u`` (``T_yu`` is dropped, exactly:
+  the state is split into the part driven by ``w`` and the part driven by ``u``, and ``y``
+  reads the first one only): ``S = I``, ``KS = K``, ``T^c_zw = T_zw + T_zu K T_yw``. The
+  true loop of a feedforward geometry (with its small upstream ``T_yu``) is the
+  ``feedback`` evaluation of the same model.
+
+:func:`noise_amplifier_model` builds that set-up as an
+:class:`~mackopt.synthesis.plant.LFTPlant` with the channels of a ROM-set plant (``<z_s>``,
+``Zall``, ``S``, ``KS``, ``P``), so a full model and a ROM set are evaluated, and H2-optimized
+(:mod:`mackopt.synthesis.baselines`), through the same channels. :func:`evaluate_controller`
+returns closed-loop stability from the eigenvalues of the closed-loop ``A`` and the exact
+norms of :mod:`mackopt.synthesis.verify` (SLICOT ab13dd H-infinity, Lyapunov H2). An
+unstable loop is reported as such: its norms are ``inf`` and ``meaningful`` is False.
+
+Frequency-response data: :func:`evaluate_frequency_response` forms ``T^c`` from arrays of
+``T_zw, T_zu, T_yw, T_yu`` on a frequency grid (layout ``(n_omega, n_out, n_in)`` of
+:func:`mackopt.flow.responses.frequency_response`) and the *local* H2 norm of each probe by
+quadrature (:func:`h2_from_frequency_response`). Frequencies are in rad per time unit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+
+import control
+import numpy as np
+from scipy.integrate import trapezoid
+
+from ..synthesis.plant import Channel, LFTPlant, PlantError, ss_matrices
+from ..synthesis.verify import _jsonable, h2_norm, hinf_norm, stable_poles, structural_minimal
+
+__all__ = [
+    "ClosedLoopError",
+    "ClosedLoopEvaluation",
+    "FrequencyEvaluation",
+    "noise_amplifier_model",
+    "minimal_model",
+    "evaluate_controller",
+    "controller_response",
+    "h2_from_frequency_response",
+    "split_response",
+    "evaluate_frequency_response",
+]
+
+_SETUPS = ("feedback", "feedforward")
+_RESERVED = ("P", "Zall", "S", "KS")
+
+
+class ClosedLoopError(ValueError):
+    """Raised for an ill-formed evaluation: unknown signal, controller of the wrong size,
+    discrete-time system, inconsistent frequency-response arrays..."""
+
+
+def _names(x: str | Sequence[str] | None) -> list[str] | None:
+    if x is None:
+        return None
+    return [x] if isinstance(x, str) else [str(v) for v in x]
+
+
+def _index(labels: list[str], names: list[str], kind: str) -> list[int]:
+    out = []
+    for s in names:
+        if s not in labels:
+            raise ClosedLoopError(f"the model has no {kind} {s!r}; its {kind}s: {labels}")
+        out.append(labels.index(s))
+    return out
+
+
+def noise_amplifier_model(
+    model: control.StateSpace,
+    setup: str = "feedback",
+    u: str | Sequence[str] = "u",
+    y: str | Sequence[str] = "y",
+    w: str | Sequence[str] | None = None,
+    z: str | Sequence[str] | None = None,
+) -> LFTPlant:
+    """The full model in the noise-amplifier form of a ROM-set plant, as an ``LFTPlant``.
+
+    ``model``: continuous-time ``StateSpace`` with named inputs (``w``..., ``u``) and outputs
+    (``y``, ``z``...); ``u``/``y``: the actuator/measurement names; ``w``/``z``: the
+    disturbance/performance names (default: all the other inputs/outputs).
+
+    Inputs ``[w..., n]`` (one noise per measurement, ``n`` or ``n_<y>``), outputs
+    ``[z..., y..., u...]``, measurement ``y + n``, control ``u`` (``u = K y``); channels
+    ``<z_s>`` (all ``w`` to ``z_s``), ``Zall``, ``S`` (``n -> y``), ``KS`` (``n -> u``) and
+    ``P``: the channel names of :func:`~mackopt.synthesis.plant.noise_amplifier_plant`.
+    ``feedforward`` doubles the state (``x = x_w + x_u``) so that ``y`` reads ``x_w`` only
+    (see the module docstring).
+    """
+    if setup not in _SETUPS:
+        raise ClosedLoopError(f"setup must be 'feedback' or 'feedforward', got {setup!r}")
+    if not isinstance(model, control.StateSpace):
+        raise ClosedLoopError(f"the model must be a python-control StateSpace, got {type(model)}")
+    if model.isdtime(strict=True):
+        raise ClosedLoopError("the model must be continuous time")
+    ins, outs = list(model.input_labels), list(model.output_labels)
+    u_n, y_n = _names(u), _names(y)
+    iu, iy = _index(ins, u_n, "input"), _index(outs, y_n, "output")
+    w_n = _names(w) if w is not None else [s for s in ins if s not in u_n]
+    z_n = _names(z) if z is not None else [s for s in outs if s not in y_n]
+    if not w_n or not z_n:
+        raise ClosedLoopError(
+            f"the model needs disturbance inputs and performance outputs: {ins} -> {outs}"
+        )
+    iw, iz = _index(ins, w_n, "input"), _index(outs, z_n, "output")
+    bad = [s for s in z_n + w_n if s in _RESERVED]
+    if bad:
+        raise ClosedLoopError(f"signal names {bad} collide with the channels {list(_RESERVED)}")
+    A, B, C, D = ss_matrices(model)
+    n, nw, nu, ny, nz = A.shape[0], len(iw), len(iu), len(iy), len(iz)
+    Bw, Bu, Cz, Cy = B[:, iw], B[:, iu], C[iz, :], C[iy, :]
+    Dzw, Dzu, Dyw, Dyu = D[np.ix_(iz, iw)], D[np.ix_(iz, iu)], D[np.ix_(iy, iw)], D[np.ix_(iy, iu)]
+    I_y, O = np.eye(ny), np.zeros
+    if setup == "feedback":
+        Ap, B1, B2 = A, np.hstack([Bw, O((n, ny))]), Bu
+        Cz_, Cy_ = Cz, Cy
+        Dyu_ = Dyu
+    else:
+        Ap = np.block([[A, O((n, n))], [O((n, n)), A]])
+        B1 = np.vstack([np.hstack([Bw, O((n, ny))]), O((n, nw + ny))])
+        B2 = np.vstack([O((n, nu)), Bu])
+        Cz_, Cy_ = np.hstack([Cz, Cz]), np.hstack([Cy, O((ny, n))])
+        Dyu_ = O((ny, nu))
+    nx = Ap.shape[0]
+    C1 = np.vstack([Cz_, Cy_, O((nu, nx))])
+    D11 = np.block([[Dzw, O((nz, ny))], [Dyw, I_y], [O((nu, nw + ny))]])
+    D12 = np.vstack([Dzu, Dyu_, np.eye(nu)])
+    D21 = np.hstack([Dyw, I_y])
+    noise = ["n"] if ny == 1 else [f"n_{s}" for s in y_n]
+    all_w, all_z = list(range(nw)), list(range(nz))
+    chans = {s: Channel(s, tuple(all_w), (i,)) for i, s in enumerate(z_n)}
+    chans["Zall"] = Channel("Zall", tuple(all_w), tuple(all_z))
+    chans["S"] = Channel("S", tuple(range(nw, nw + ny)), tuple(range(nz, nz + ny)))
+    chans["KS"] = Channel("KS", tuple(range(nw, nw + ny)), tuple(range(nz + ny, nz + ny + nu)))
+    try:
+        return LFTPlant(
+            Ap, B1, B2, C1, Cy_, D11, D12, D21, Dyu_,
+            channels=chans, w_names=w_n + noise, z_names=z_n + y_n + u_n,
+        )  # fmt: skip
+    except PlantError as exc:  # pragma: no cover - shapes are built consistently above
+        raise ClosedLoopError(str(exc)) from None
+
+
+def minimal_model(model: control.StateSpace) -> control.StateSpace:
+    """A numerically minimal balanced realization of a stable ``model``, signal names kept.
+
+    Balanced truncation (``control.balred``, SLICOT ab09ad) asked for the full order: SLICOT
+    drops only the states whose Hankel singular values are below its rank tolerance
+    (``n eps sigma_1``), i.e. the numerically unreachable or unobservable part. For the
+    440-state Ginzburg-Landau model this leaves 53 states, and the full-order H2 optimum of
+    :mod:`mackopt.synthesis.baselines` on it agrees with the one on the 440 states to 4e-13
+    relative (feedback; 6e-13 feedforward) at 1/200 of the cost (see docs/ginzburg-landau.md).
+    """
+    import warnings
+
+    if not isinstance(model, control.StateSpace) or model.isdtime(strict=True):
+        raise ClosedLoopError("minimal_model needs a continuous-time StateSpace")
+    A = np.asarray(model.A)
+    if A.size and not stable_poles(np.linalg.eigvals(A))[0]:
+        raise ClosedLoopError("minimal_model needs a stable model (balanced truncation)")
+    with warnings.catch_warnings():  # SLICOT warns that it lowered the order: that is the point
+        warnings.simplefilter("ignore")
+        red = control.balred(model, model.nstates)
+    return control.ss(
+        *ss_matrices(red), inputs=list(model.input_labels), outputs=list(model.output_labels)
+    )
+
+
+def _check_controller(K, ny: int, nu: int) -> control.StateSpace:
+    try:
+        Ks = control.ss(K) if not np.isscalar(K) else control.ss([], [], [], [[float(K)]])
+    except Exception as exc:
+        raise ClosedLoopError(f"the controller is not a linear system: {exc}") from None
+    if Ks.isdtime(strict=True):
+        raise ClosedLoopError("the controller must be continuous time")
+    if Ks.ninputs != ny or Ks.noutputs != nu:
+        raise ClosedLoopError(
+            f"the controller has {Ks.ninputs} inputs and {Ks.noutputs} outputs; the model has "
+            f"{ny} measurement(s) y and {nu} control input(s) u (K maps y to u)"
+        )
+    return Ks
+
+
+@dataclass
+class ClosedLoopEvaluation:
+    """Outcome of :func:`evaluate_controller` (norms exact; frequencies in rad/time unit).
+
+    ``stable``/``max_real``: closed-loop stability and ``max Re eig`` of the closed-loop A.
+    ``h2_open``/``h2_closed``: H2 norm of ``T_{z_s w}`` (all disturbances) without and with
+    the controller, per performance sensor; ``h2_ratio`` = closed/open. ``hinf_S`` and
+    ``hinf_KS``: exact H-infinity norms with their peak frequencies. When the loop is
+    unstable the closed-loop norms are ``inf`` (``meaningful`` False), never computed.
+    """
+
+    setup: str
+    stable: bool
+    max_real: float
+    controller_stable: bool
+    max_real_controller: float
+    sensors: list[str]
+    h2_open: dict[str, float]
+    h2_closed: dict[str, float]
+    h2_ratio: dict[str, float]
+    hinf_S: float
+    hinf_S_frequency: float
+    hinf_KS: float
+    hinf_KS_frequency: float
+    messages: list[str] = field(default_factory=list)
+
+    @property
+    def meaningful(self) -> bool:
+        """Whether the closed-loop norms mean anything (the loop is stable)."""
+        return self.stable
+
+    def to_dict(self) -> dict:
+        d = _jsonable(asdict(self))
+        d["meaningful"] = self.meaningful
+        return d
+
+    def summary(self) -> str:
+        tag = "stable" if self.stable else "UNSTABLE (norms not meaningful)"
+        lines = [f"{self.setup} loop {tag}: max Re(pole) = {self.max_real:.4e}"]
+        for s in self.sensors:
+            lines.append(
+                f"  {s}: H2 {self.h2_open[s]:.5g} -> {self.h2_closed[s]:.5g}"
+                f" (ratio {self.h2_ratio[s]:.4g})"
+            )
+        lines.append(
+            f"  ||S||inf = {self.hinf_S:.5g} at {self.hinf_S_frequency:.4g}, "
+            f"||KS||inf = {self.hinf_KS:.5g} at {self.hinf_KS_frequency:.4g}"
+        )
+        return "\n".join(lines + [f"  {m}" for m in self.messages])
+
+
+def evaluate_controller(
+    model: control.StateSpace | LFTPlant,
+    K,
+    setup: str = "feedback",
+    u: str | Sequence[str] = "u",
+    y: str | Sequence[str] = "y",
+    w: str | Sequence[str] | None = None,
+    z: str | Sequence[str] | None = None,
+) -> ClosedLoopEvaluation:
+    """Evaluate ``u = K y`` on the full ``model`` (see the module docstring).
+
+    ``model``: a named ``StateSpace`` (turned into :func:`noise_amplifier_model` with
+    ``setup``, ``u``, ``y``, ``w``, ``z``) or an ``LFTPlant`` that already has the channels
+    ``<z_s>``, ``S`` and ``KS`` (a ROM-set plant, for instance; ``setup`` is then a label).
+    ``K``: python-control system (or scalar gain), ``ny`` inputs, ``nu`` outputs, continuous
+    time. Raises :class:`ClosedLoopError` for a controller of the wrong size.
+    """
+    if isinstance(model, LFTPlant):
+        plant = model
+        if setup not in _SETUPS:
+            raise ClosedLoopError(f"setup must be 'feedback' or 'feedforward', got {setup!r}")
+        missing = [c for c in ("S", "KS") if c not in plant.channels]
+        if missing:
+            raise ClosedLoopError(f"the plant lacks the channels {missing}")
+        sensors = [
+            c for c in plant.channels if c not in _RESERVED and len(plant.channels[c].z_idx) == 1
+        ]
+    else:
+        plant = noise_amplifier_model(model, setup, u, y, w, z)
+        sensors = [c for c in plant.channels if c not in _RESERVED]
+    Ks = _check_controller(K, plant.ny, plant.nu)
+    msgs: list[str] = []
+    Acl = np.asarray(plant.closed_loop(Ks).A)
+    stable, mr = stable_poles(np.linalg.eigvals(Acl) if Acl.size else [])
+    Ak = np.asarray(Ks.A)
+    kst, kmr = stable_poles(np.linalg.eigvals(Ak) if Ak.size else [])
+    if not stable:
+        msgs.append(f"closed loop unstable: max Re(pole) = {mr:.4e}; norms set to inf")
+    if not kst:
+        msgs.append(f"controller unstable: max Re(pole) = {kmr:.4e}")
+    zero = control.ss([], [], [], np.zeros((plant.ny, plant.nu)))
+    h2o, h2c, ratio = {}, {}, {}
+    for s in sensors:
+        h2o[s] = h2_norm(structural_minimal(plant.closed_loop_channel(zero, s)))
+        h2c[s] = h2_norm(structural_minimal(plant.closed_loop_channel(Ks, s))) if stable else np.inf
+        ratio[s] = h2c[s] / h2o[s] if h2o[s] > 0 and np.isfinite(h2o[s]) else np.nan
+    inf, nan = float("inf"), float("nan")
+    gS, fS = (
+        hinf_norm(structural_minimal(plant.closed_loop_channel(Ks, "S"))) if stable else (inf, nan)
+    )
+    gK, fK = (
+        hinf_norm(structural_minimal(plant.closed_loop_channel(Ks, "KS"))) if stable else (inf, nan)
+    )
+    return ClosedLoopEvaluation(
+        setup=setup,
+        stable=stable,
+        max_real=mr,
+        controller_stable=bool(kmr < 0),
+        max_real_controller=kmr,
+        sensors=sensors,
+        h2_open=h2o,
+        h2_closed=h2c,
+        h2_ratio=ratio,
+        hinf_S=float(gS),
+        hinf_S_frequency=float(fS),
+        hinf_KS=float(gK),
+        hinf_KS_frequency=float(fK),
+        messages=msgs,
+    )
+
+
+# ---------------------------------------------------------------------------- FRD path
+def _omegas(omegas) -> np.ndarray:
+    om = np.asarray(omegas, dtype=float)
+    if om.ndim != 1 or om.size < 2:
+        raise ClosedLoopError(
+            f"omegas must be a 1-D grid of >= 2 frequencies, got shape {om.shape}"
+        )
+    if not np.all(np.isfinite(om)) or om[0] < 0 or np.any(np.diff(om) <= 0):
+        raise ClosedLoopError("omegas must be finite, >= 0 and strictly increasing")
+    return om
+
+
+def controller_response(K, omegas) -> np.ndarray:
+    """``K(i omega)`` of a python-control system, shape ``(n_omega, nu, ny)``."""
+    om = _omegas(omegas)
+    Ks = control.ss(K) if not np.isscalar(K) else control.ss([], [], [], [[float(K)]])
+    resp = control.frequency_response(Ks, om, squeeze=False).complex  # (nu, ny, n_omega)
+    return np.moveaxis(np.asarray(resp), -1, 0)
+
+
+def h2_from_frequency_response(omegas, T) -> np.ndarray:
+    """Local H2 norm of each output (row) of ``T`` (shape ``(n_omega, n_out, n_in)``).
+
+    For a real system ``T(-i omega) = conj T(i omega)``, so the two-sided integral folds onto
+    the one-sided grid: ``||T_i||_2^2 = (1/pi) int_0^inf sum_j |T_ij(i omega)|^2 d omega``,
+    here by the trapezoid rule on ``omegas`` (``>= 0``, increasing). The part of the integral
+    outside ``[omegas[0], omegas[-1]]`` is not counted: the grid must start at 0 and reach
+    where ``|T|^2`` has decayed.
+    """
+    om = _omegas(omegas)
+    T = np.asarray(T)
+    if T.ndim != 3 or T.shape[0] != om.size:
+        raise ClosedLoopError(f"T must have shape (n_omega={om.size}, n_out, n_in), got {T.shape}")
+    power = np.sum(np.abs(T) ** 2, axis=2)  # (n_omega, n_out)
+    return np.sqrt(trapezoid(power, om, axis=0) / np.pi)
+
+
+def split_response(
+    T, y_rows: Sequence[int] = (0,), u_cols: Sequence[int] = (1,)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(T_zw, T_zu, T_yw, T_yu)`` from one array ``(n_omega, n_out, n_in)``: the rows
+    ``y_rows`` are the measurements (the others performance sensors), the columns
+    ``u_cols`` the actuators (the others disturbances). The defaults fit
+    :meth:`~mackopt.flow.ginzburg_landau.GinzburgLandau.frequency_response` (outputs
+    ``y, z_1..``; inputs ``w, u``)."""
+    T = np.asarray(T)
+    if T.ndim != 3:
+        raise ClosedLoopError(f"T must have shape (n_omega, n_out, n_in), got {T.shape}")
+    yr, uc = list(y_rows), list(u_cols)
+    zr = [i for i in range(T.shape[1]) if i not in yr]
+    wc = [j for j in range(T.shape[2]) if j not in uc]
+    if not zr or not wc or max(yr) >= T.shape[1] or max(uc) >= T.shape[2]:
+        raise ClosedLoopError(f"rows {yr} / columns {uc} do not split T of shape {T.shape}")
+    return (
+        T[:, zr][:, :, wc],
+        T[:, zr][:, :, uc],
+        T[:, yr][:, :, wc],
+        T[:, yr][:, :, uc],
+    )
+
+
+@dataclass
+class FrequencyEvaluation:
+    """Outcome of :func:`evaluate_frequency_response` (arrays ``(n_omega, rows, cols)``).
+
+    ``h2_open``/``h2_closed``: local H2 norms per performance sensor by quadrature
+    (:func:`h2_from_frequency_response`); ``peak_S``/``peak_KS``: the largest singular value
+    on the grid (a lower bound of the H-infinity norm) and its frequency. Stability cannot be
+    read from frequency data on a grid: use :func:`evaluate_controller` on a model.
+    """
+
+    setup: str
+    omegas: np.ndarray
+    T_open: np.ndarray
+    T_closed: np.ndarray
+    S: np.ndarray
+    KS: np.ndarray
+    h2_open: np.ndarray
+    h2_closed: np.ndarray
+    h2_ratio: np.ndarray
+    peak_S: float
+    peak_S_frequency: float
+    peak_KS: float
+    peak_KS_frequency: float
+
+
+def _peak(om: np.ndarray, M: np.ndarray) -> tuple[float, float]:
+    sv = np.linalg.svd(M, compute_uv=False)[:, 0]
+    k = int(np.argmax(sv))
+    return float(sv[k]), float(om[k])
+
+
+def evaluate_frequency_response(
+    omegas,
+    Tzw,
+    Tzu,
+    Tyw,
+    Tyu,
+    K,
+    setup: str = "feedback",
+) -> FrequencyEvaluation:
+    """Closed loop ``u = K y`` from frequency-response data (no model needed).
+
+    ``Tzw (n_omega, nz, nw)``, ``Tzu (n_omega, nz, nu)``, ``Tyw (n_omega, ny, nw)``,
+    ``Tyu (n_omega, ny, nu)`` (ignored, may be None, in ``feedforward``); ``K``: a
+    python-control system or its response ``(n_omega, nu, ny)``. ``feedback``:
+    ``S = (I - Tyu K)^-1``, ``T^c = Tzw + Tzu K S Tyw``; ``feedforward``: ``S = I``,
+    ``T^c = Tzw + Tzu K Tyw``.
+    """
+    if setup not in _SETUPS:
+        raise ClosedLoopError(f"setup must be 'feedback' or 'feedforward', got {setup!r}")
+    om = _omegas(omegas)
+    Tzw, Tzu, Tyw = (np.asarray(M, dtype=complex) for M in (Tzw, Tzu, Tyw))
+    if any(M.ndim != 3 or M.shape[0] != om.size for M in (Tzw, Tzu, Tyw)):
+        raise ClosedLoopError(f"T_zw, T_zu, T_yw must have shape (n_omega={om.size}, out, in)")
+    nz, nw = Tzw.shape[1:]
+    nu, ny = Tzu.shape[2], Tyw.shape[1]
+    if Tzu.shape[1] != nz or Tyw.shape[2] != nw:
+        raise ClosedLoopError(
+            f"inconsistent blocks: T_zw {Tzw.shape}, T_zu {Tzu.shape}, T_yw {Tyw.shape}"
+        )
+    if isinstance(K, np.ndarray) and K.ndim == 3:
+        Kj = np.asarray(K, dtype=complex)
+    else:
+        Kj = controller_response(_check_controller(K, ny, nu), om)
+    if Kj.shape != (om.size, nu, ny):
+        raise ClosedLoopError(
+            f"the controller response has shape {Kj.shape}, expected {(om.size, nu, ny)}"
+        )
+    eye = np.broadcast_to(np.eye(ny), (om.size, ny, ny))
+    if setup == "feedback":
+        if Tyu is None:
+            raise ClosedLoopError("the feedback set-up needs T_yu")
+        Tyu = np.asarray(Tyu, dtype=complex)
+        if Tyu.shape != (om.size, ny, nu):
+            raise ClosedLoopError(f"T_yu has shape {Tyu.shape}, expected {(om.size, ny, nu)}")
+        S = np.linalg.inv(eye - Tyu @ Kj)
+    else:
+        S = np.array(eye, dtype=complex)
+    KS = Kj @ S
+    Tc = Tzw + Tzu @ KS @ Tyw
+    h2o = h2_from_frequency_response(om, Tzw)
+    h2c = h2_from_frequency_response(om, Tc)
+    pS, fS = _peak(om, S)
+    pK, fK = _peak(om, KS)
+    return FrequencyEvaluation(
+        setup=setup,
+        omegas=om,
+        T_open=Tzw,
+        T_closed=Tc,
+        S=S,
+        KS=KS,
+        h2_open=h2o,
+        h2_closed=h2c,
+        h2_ratio=np.divide(h2c, h2o, out=np.full_like(h2c, np.nan), where=h2o > 0),
+        peak_S=pS,
+        peak_S_frequency=fS,
+        peak_KS=pK,
+        peak_KS_frequency=fK,
+    )
