@@ -305,3 +305,91 @@ def test_controller_max_frequency_bounds_the_controller_poles():
     r = solver.solve(solver.initial_point(0, 0))
     assert np.max(np.abs(np.linalg.eigvals(r.controller.A))) <= 2.0 * (1 + 1e-9)
     assert np.all(r.theta[: st.n_a] >= lb[: st.n_a] - 1e-9)
+
+
+# --------------------------------------------------------------------------- numerics
+def test_poles_at_rounding_distance_from_the_axis_are_not_stable():
+    """A near-cancellation at s = -1e-14 (measured on a full-order H2 start: the Lyapunov
+    'norm' there was 17 % below the Riccati optimum) is not a stable closed loop."""
+    from mackopt.synthesis.verify import stable_poles
+
+    assert stable_poles(np.array([-1.0, -2.0 + 3j, -2.0 - 3j]))[0]
+    assert not stable_poles(np.array([-1.0, -1e-14]))[0]
+    assert not stable_poles(np.array([-1.0, -0.5]), margin=0.6)[0]
+    sys = control.ss(np.diag([-1.0, -1e-14]), np.ones((2, 1)), np.ones((1, 2)), 0)
+    assert h2_norm(sys) == np.inf
+    assert hinf_norm(sys)[0] == np.inf
+
+
+def test_eliminated_eigenbasis_and_schur_paths_agree():
+    """The eigenbasis Lyapunov solves (default) and the Bartels-Stewart fallback give the
+    same values, gradients and Hessians (a second method in the code)."""
+    rs = small_noise_amplifier()
+    plant = rs.plant()
+    st = ControllerStructure("tridiagonal", 4, 1, 1, True)
+    th = ca.SX.sym("th", st.n_params)
+    Ak, Bk, Ck, Dk = st.matrices(th)
+    chans = []
+    for z in ("z1", "z2"):
+        wp = weighted_channel_plant(plant, Requirement("h2", z))
+        chans.append(closed_loop_sx(wp, Ak, Bk, Ck, Dk, True)[:3])
+    t0 = SynthesisSolver(SynthesisProblem(plant, st, [Requirement("h2", "z1")])).initial_point(2, 0)
+    out = []
+    for cond_max in (1e6, 0.0):  # 0: every channel takes the Schur path
+        ev = EliminatedH2(chans, th)
+        ev.cond_max = cond_max
+        J, G = (v.copy() for v in ev.evaluate(t0))
+        H = ev.hessian(t0).copy()
+        assert all(s is None or s[0].eigenbasis == (cond_max > 0) for s in ev._state)
+        out.append((J, G, H))
+    for a, b in zip(out[0], out[1], strict=True):
+        assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(b))
+
+
+def test_nlp_without_the_reserved_slots_is_the_full_nlp_restricted():
+    """The base-grid variant (round 0) evaluates exactly the full NLP's rows at the kept
+    unknowns; it leaves out the reserved refinement slots instead of padding them."""
+    plant = small_noise_amplifier().plant()
+    st = ControllerStructure("tridiagonal", 3, 1, 1, True)
+    reqs = [
+        Requirement("h2", "z1"),
+        Requirement("hinf", "S", role="constraint", bound=2.0, name="S"),
+    ]
+    solver = SynthesisSolver(SynthesisProblem(plant, st, reqs))
+    assert solver.n_base < solver.nslots
+    nlp_b, kx, kg = solver._variant(False, False)
+    assert kx.size < solver.nx and kg.size < solver.ng
+    x0, p = solver._warm(solver.initial_point(0, 0), solver.grid_slots())
+    full = ca.Function("f", [solver.nlp["x"], solver.nlp["p"]], [solver.nlp["g"]])
+    base = ca.Function("b", [nlp_b["x"], nlp_b["p"]], [nlp_b["g"]])
+    g_full = np.array(full(x0, p)).ravel()
+    g_base = np.array(base(x0[kx], p)).ravel()
+    np.testing.assert_allclose(g_base, g_full[kg], rtol=1e-12, atol=1e-12)
+
+
+def test_divergence_watch_stops_after_patience_iterations():
+    from mackopt.synthesis.nlp import _Divergence
+
+    cb = _Divergence("w", 2, 3, 1, limit=10.0, patience=3)
+    cb.reset(np.zeros(3), np.zeros(3))
+    args = [np.zeros(2), 0.0, None, np.zeros(2), np.zeros(3), np.zeros(1)]
+    rets = []
+    for g in ([0, 0, 1], [0, 20, 0], [0, 0, -30], [0, 11, 0], [0, 0, 0], *[[50, 0, 0]] * 3):
+        args[2] = np.array(g, float)
+        rets.append(int(np.array(cb.eval(args)[0])))
+    assert rets == [0, 0, 0, 1, 0, 0, 0, 1]
+    assert cb.stopped
+
+
+def test_runaway_controller_pole_is_diagnosed():
+    """A stalled solve whose controller pole has run far above the plant band gets a
+    diagnosis that names the bound to set (controller_max_frequency)."""
+    plant = small_noise_amplifier().plant()
+    st = ControllerStructure("tridiagonal", 2, 1, 1, True)
+    solver = SynthesisSolver(SynthesisProblem(plant, st, [Requirement("h2", "z1")]))
+    hi = solver.plant_band()[1]
+    slow = control.ss(np.diag([-0.5 * hi, -hi]), np.ones((2, 1)), np.ones((1, 2)), 0)
+    fast = control.ss(np.diag([-0.5 * hi, -30 * hi]), np.ones((2, 1)), np.ones((1, 2)), 0)
+    assert solver._runaway(slow) is None
+    msg = solver._runaway(fast)
+    assert msg is not None and "controller_max_frequency" in msg

@@ -18,18 +18,30 @@ import numpy as np
 import scipy.linalg as sla
 
 from .gramian import _pattern, structural_reduction
+from .verify import stable_poles
 
 __all__ = ["EliminatedH2", "H2Callback"]
 
 
 class EliminatedH2:
-    """Numeric squared H2 norms and gradients of several channels, functions of theta."""
+    """Numeric squared H2 norms and gradients of several channels, functions of theta.
+
+    Lyapunov solves in the eigenbasis of the closed-loop A (one ``eig`` per channel and
+    point, shared by values, gradients and Hessians) while its eigenvectors are
+    well-conditioned (1-norm condition number below ``cond_max``); Bartels-Stewart on the
+    real Schur form otherwise. The derivatives of the closed-loop matrices are constant when
+    the structure makes them affine in theta (strictly proper state-space controllers):
+    then they are factored once, ``dA/dtheta_k = a_k b_k'`` of low rank.
+    """
+
+    cond_max = 1e6
 
     def __init__(self, channels: list[tuple[ca.SX, ca.SX, ca.SX]], theta: ca.SX):
         self.n_theta = theta.numel()
         self._f = []
         self._nonlinear: list[bool] = []
         self._curv: list[ca.Function] = []
+        self._const: list[tuple | None] = []
         self.sizes = []
         for A, B, C in channels:
             pa, pb, pc = _pattern(A, theta), _pattern(B, theta), _pattern(C, theta)
@@ -37,15 +49,8 @@ class EliminatedH2:
             A, B, C = A[keep, keep], B[keep, :], C[:, keep]
             self.sizes.append(keep.size)
             mats = ca.Function("m", [theta], [ca.densify(A), ca.densify(B), ca.densify(C)])
-            jac = ca.Function(
-                "j",
-                [theta],
-                [
-                    ca.jacobian(ca.vec(A), theta),
-                    ca.jacobian(ca.vec(B), theta),
-                    ca.jacobian(ca.vec(C), theta),
-                ],
-            )
+            jacs = [ca.jacobian(ca.vec(M), theta) for M in (A, B, C)]
+            jac = ca.Function("j", [theta], jacs)
             self._f.append((mats, jac))
             wa = ca.SX.sym("wa", *A.shape)
             wb = ca.SX.sym("wb", *B.shape)
@@ -54,17 +59,41 @@ class EliminatedH2:
             hphi = ca.hessian(phi, theta)[0]
             self._nonlinear.append(hphi.nnz() > 0)
             self._curv.append(ca.Function("c", [theta, wa, wb, wc], [ca.densify(hphi)]))
+            affine = not any(ca.depends_on(J, theta) for J in jacs)
+            self._const.append(
+                self._derivatives(*(np.array(J) for J in jac(np.zeros(self.n_theta))), A.shape[0])
+                if affine and keep.size
+                else None
+            )
         self._cache_theta: np.ndarray | None = None
         self._cache: tuple[np.ndarray, np.ndarray] | None = None
         self._hess_theta: np.ndarray | None = None
         self._hess: np.ndarray | None = None
         self._state: list = []
 
+    def _derivatives(self, dA: np.ndarray, dB: np.ndarray, dC: np.ndarray, n: int) -> tuple:
+        """Stacks of dA/dtheta_k, dB/dtheta_k, dC/dtheta_k (from the Jacobians of the
+        column-major vecs) and the low-rank factors ``dA_k = a_k b_k'``."""
+        nt = self.n_theta
+        nw, nz = dB.shape[0] // n, dC.shape[0] // n
+        Ak = dA.T.reshape(nt, n, n).transpose(0, 2, 1)
+        Bk = dB.T.reshape(nt, nw, n).transpose(0, 2, 1)
+        Ck = dC.T.reshape(nt, n, nz).transpose(0, 2, 1)
+        U, s, Vt = np.linalg.svd(Ak)
+        tol = 1e-13 * max(float(np.max(s, initial=0.0)), 1e-300)
+        r = max(int(np.max(np.sum(s > tol, axis=1), initial=0)), 1)
+        a = U[:, :, :r] * s[:, None, :r]
+        b = Vt[:, :r, :].transpose(0, 2, 1)
+        return dA, dB, dC, Ak, Bk, Ck, a, b
+
     def _channel(self, i: int, theta: np.ndarray):
         mats, jac = self._f[i]
         A, B, C = (np.array(v) for v in mats(theta))
-        dA, dB, dC = (v.sparse() for v in jac(theta))
-        return A, B, C, dA, dB, dC
+        der = self._const[i]
+        if der is None:
+            n = A.shape[0]
+            der = self._derivatives(*(np.array(v) for v in jac(theta)), n) if n else None
+        return A, B, C, der
 
     def evaluate(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(J, dJ/dtheta) for all channels; NaN where the closed loop is unstable."""
@@ -76,35 +105,35 @@ class EliminatedH2:
         G = np.zeros((m, self.n_theta))
         self._state = []
         for i in range(m):
-            A, B, C, dA, dB, dC = self._channel(i, theta)
+            A, B, C, der = self._channel(i, theta)
             if A.size == 0:
                 self._state.append(None)
                 continue
-            lyap = _Lyap(A)
+            lyap = _Lyap(A, self.cond_max)
             if not lyap.stable:
                 J[i] = np.nan  # IPOPT backs off from an evaluation error
                 G[i] = np.nan
                 self._state.append(None)
                 continue
-            P = lyap.solve(B @ B.T)
-            Q = lyap.solve_adjoint(C.T @ C)
-            J[i] = float(np.trace(C @ P @ C.T))
+            P = lyap.solve(B @ B.T, factor=B)
+            Q = lyap.solve_adjoint(C.T @ C, factor=C)
+            dA, dB, dC = der[:3]
+            J[i] = float(np.sum((C @ P) * C))
             G[i] = 2 * (
                 dA.T @ (Q @ P).ravel(order="F")
                 + dB.T @ (Q @ B).ravel(order="F")
                 + dC.T @ (C @ P).ravel(order="F")
             )
-            self._state.append((lyap, A, B, C, dA, dB, dC, P, Q))
+            self._state.append((lyap, A, B, C, der, P, Q))
         self._cache_theta = theta.copy()
         self._cache = (J, G)
         self._hess_theta = None
         return J, G
 
     def hessian(self, theta: np.ndarray) -> np.ndarray:
-        """Exact Hessians d2J_i/dtheta2, shape (m, n_theta, n_theta) (second-order adjoint;
-        the closed-loop matrices are taken affine in theta, exact for strictly proper
-        state-space structures, and their curvature is added by finite differences of the
-        gradient otherwise)."""
+        """Exact Hessians d2J_i/dtheta2, shape (m, n_theta, n_theta) (second-order adjoint:
+        ``d2J/dtheta_k dtheta_l = 2 <X_k, S_l> + ...`` with ``A X_k + X_k A' + R_k = 0``;
+        the curvature of non-affine closed-loop matrices is added from their Hessians)."""
         theta = np.asarray(theta, float).ravel()
         self.evaluate(theta)
         if self._hess_theta is not None and np.array_equal(theta, self._hess_theta):
@@ -116,19 +145,9 @@ class EliminatedH2:
                 if not np.isfinite(self._cache[0][i]):
                     H[i] = np.nan
                 continue
-            lyap, A, B, C, dA, dB, dC, P, Q = st
-            n, nw, nz = A.shape[0], B.shape[1], C.shape[0]
-            # stacks of the derivative matrices, one slice per parameter
-            Ak = dA.toarray().T.reshape(nt, n, n).transpose(0, 2, 1)
-            Bk = dB.toarray().T.reshape(nt, nw, n).transpose(0, 2, 1)
-            Ck = dC.toarray().T.reshape(nt, n, nz).transpose(0, 2, 1)
-            AP = Ak @ P
-            R = AP + AP.transpose(0, 2, 1) + Bk @ B.T
-            R = R + B @ Bk.transpose(0, 2, 1)
-            QA = Q @ Ak
-            CC = Ck.transpose(0, 2, 1) @ C
-            S = QA + QA.transpose(0, 2, 1) + CC + CC.transpose(0, 2, 1)
-            Hi = lyap.inner_solves(R, S)
+            lyap, A, B, C, der, P, Q = st
+            _dA, _dB, _dC, Ak, Bk, Ck, a, b = der
+            Hi = lyap.inner_products(P, Q, B, C, Ak, Bk, Ck, a, b)
             Hi = Hi + Hi.T
             QB = (Q @ Bk).reshape(nt, -1)
             Hi += 2 * (QB @ Bk.reshape(nt, -1).T)
@@ -148,59 +167,97 @@ class EliminatedH2:
 
 
 class _Lyap:
-    """Lyapunov solves sharing one real Schur form of A (Bartels-Stewart, LAPACK trsyl)."""
+    """Lyapunov solves ``A X + X A' + M = 0`` (and adjoint) for one stable A: in the
+    eigenbasis ``A = V diag(lam) V^-1`` when ``cond_1(V) < cond_max`` (elementwise,
+    ``X = V Y V'``, ``Y_ij = -(V^-1 M V^-T)_ij / (lam_i + lam_j)``), else by Bartels-Stewart
+    on the real Schur form (LAPACK trsyl)."""
 
-    def __init__(self, A: np.ndarray):
-        T, U = sla.schur(A, output="real")
-        self.T, self.U = T, U
+    def __init__(self, A: np.ndarray, cond_max: float = 1e6):
         self.A = A
+        lam, V = np.linalg.eig(A)
+        self.stable = stable_poles(lam)[0]
         self._eig: tuple | None = None
-        ev = np.linalg.eigvals(A)
-        self.stable = bool(np.max(ev.real) < 0)
+        self._schur: tuple | None = None
+        if not self.stable:
+            return
+        try:
+            Vi = np.linalg.inv(V)
+        except np.linalg.LinAlgError:
+            Vi = None
+        if Vi is not None and np.linalg.norm(V, 1) * np.linalg.norm(Vi, 1) < cond_max:
+            self._eig = (lam, V, Vi, lam[:, None] + lam[None, :])
+        else:
+            self._schur = sla.schur(A, output="real")
 
-    def inner_solves(self, R: np.ndarray, S: np.ndarray) -> np.ndarray:
-        """``H[k, l] = <X_k, S_l>`` with ``A X_k + X_k A' + R_k = 0`` for stacks ``R``, ``S``
-        of shape (m, n, n).
+    @property
+    def eigenbasis(self) -> bool:
+        return self._eig is not None
 
-        In the eigenbasis ``A = V diag(lam) V^-1`` the solves are elementwise,
-        ``X = V Y V'`` with ``Y_ij = -(V^-1 R V^-T)_ij / (lam_i + lam_j)``, and
-        ``<X, S> = sum(Y * (V' S V))``: a few batched products for all k at once. Falls back
-        to one Bartels-Stewart solve per k when the eigenvectors are ill-conditioned.
-        """
-        m = R.shape[0]
-        if self._eig is None:
-            lam, V = np.linalg.eig(self.A)
-            ok = np.linalg.cond(V) < 1e6
-            self._eig = (lam, V, np.linalg.inv(V), lam[:, None] + lam[None, :]) if ok else ()
-        if self._eig:
+    def solve(self, M: np.ndarray, factor: np.ndarray | None = None) -> np.ndarray:
+        """X with A X + X A' + M = 0 (``M = F F'`` when ``factor`` F is given)."""
+        if self._eig is not None:
             lam, V, Vi, L = self._eig
-            Rt = Vi @ R @ Vi.T
-            St = V.T @ S @ V
-            Y = -Rt / L
-            return (Y.reshape(m, -1) @ St.reshape(m, -1).T).real
-        H = np.zeros((m, m))
-        for k in range(m):
-            if R[k].any():
-                H[k] = (self.solve(R[k]).reshape(1, -1) @ S.reshape(m, -1).T).ravel()
-        return H
-
-    def solve(self, M: np.ndarray) -> np.ndarray:
-        """X with A X + X A' + M = 0."""
-        C = -(self.U.T @ M @ self.U)
-        Y, scale, info = sla.lapack.dtrsyl(self.T, self.T, C, trana="N", tranb="T")
-        if info < 0:
-            raise ValueError("trsyl failed")
-        X = self.U @ (Y / scale) @ self.U.T
+            if factor is not None:
+                Ft = Vi @ factor
+                Mt = Ft @ Ft.T
+            else:
+                Mt = Vi @ M @ Vi.T
+            X = (V @ (-Mt / L) @ V.T).real
+        else:
+            T, U = self._schur
+            Y, scale, info = sla.lapack.dtrsyl(T, T, -(U.T @ M @ U), trana="N", tranb="T")
+            if info < 0:
+                raise ValueError("trsyl failed")
+            X = U @ (Y / scale) @ U.T
         return 0.5 * (X + X.T)
 
-    def solve_adjoint(self, N: np.ndarray) -> np.ndarray:
-        """X with A' X + X A + N = 0."""
-        C = -(self.U.T @ N @ self.U)
-        Y, scale, info = sla.lapack.dtrsyl(self.T, self.T, C, trana="T", tranb="N")
-        if info < 0:
-            raise ValueError("trsyl failed")
-        X = self.U @ (Y / scale) @ self.U.T
+    def solve_adjoint(self, N: np.ndarray, factor: np.ndarray | None = None) -> np.ndarray:
+        """X with A' X + X A + N = 0 (``N = F' F`` when ``factor`` F is given)."""
+        if self._eig is not None:
+            lam, V, Vi, L = self._eig
+            if factor is not None:
+                Ft = factor @ V
+                Nt = Ft.T @ Ft
+            else:
+                Nt = V.T @ N @ V
+            X = (Vi.T @ (-Nt / L) @ Vi).real
+        else:
+            T, U = self._schur
+            Y, scale, info = sla.lapack.dtrsyl(T, T, -(U.T @ N @ U), trana="T", tranb="N")
+            if info < 0:
+                raise ValueError("trsyl failed")
+            X = U @ (Y / scale) @ U.T
         return 0.5 * (X + X.T)
+
+    def inner_products(self, P, Q, B, C, Ak, Bk, Ck, a, b) -> np.ndarray:
+        """``H[k, l] = <X_k, S_l>`` with ``A X_k + X_k A' + R_k = 0``,
+        ``R_k = W_k + W_k'``, ``W_k = Ak_k P + Bk_k B'`` and ``S_l = Z_l + Z_l'``,
+        ``Z_l = Q Ak_l + Ck_l' C`` (stacks over the parameters; ``Ak_k = a_k b_k'``).
+
+        Eigenbasis: ``<X_k, S_l> = sum(Y_k * (V' S_l V))`` with
+        ``Y_k = -(V^-1 R_k V^-T) / (lam_i + lam_j)``; the low-rank factors make each
+        transformed matrix an outer product (O(n^2) per parameter)."""
+        nt = Ak.shape[0]
+        if self._eig is None:
+            R = Ak @ P + Bk @ B.T
+            R = R + R.transpose(0, 2, 1)
+            Z = Q @ Ak + Ck.transpose(0, 2, 1) @ C
+            S = (Z + Z.transpose(0, 2, 1)).reshape(nt, -1)
+            H = np.zeros((nt, nt))
+            for k in range(nt):
+                if R[k].any():
+                    H[k] = self.solve(R[k]).reshape(1, -1) @ S.T
+            return H
+        lam, V, Vi, L = self._eig
+        # W~_k = V^-1 W_k V^-T = (V^-1 a_k)(V^-1 P b_k)' + (V^-1 Bk_k)(V^-1 B)'
+        Va = Vi @ a
+        VPb = Vi @ (P @ b)
+        Wt = Va @ VPb.transpose(0, 2, 1) + (Vi @ Bk) @ (Vi @ B).T
+        Y = -(Wt + Wt.transpose(0, 2, 1)) / L
+        # Z~_l = V' Z_l V = (V' Q a_l)(V' b_l)' + (Ck_l V)' (C V)
+        Zt = (V.T @ (Q @ a)) @ (V.T @ b).transpose(0, 2, 1) + (Ck @ V).transpose(0, 2, 1) @ (C @ V)
+        St = Zt + Zt.transpose(0, 2, 1)
+        return (Y.reshape(nt, -1) @ St.reshape(nt, -1).T).real
 
 
 class H2Callback(ca.Callback):

@@ -138,6 +138,7 @@ class StartResult:
     grid_size: int = 0
     nlp_objective: float = float("nan")
     history: list[dict] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         A, B, C, D = ss_matrices(self.controller)
@@ -160,6 +161,7 @@ class StartResult:
                 "grid_rounds": self.grid_rounds,
                 "grid_size": self.grid_size,
                 "history": self.history,
+                "notes": self.notes,
             }
         )
 
@@ -236,10 +238,12 @@ class _GridCall:
     """Calls the mapped slot function on slices of the NLP's x and p (MX).
 
     Outputs, slot after slot: the residuals of the lifted controller response, then the
-    constraint values of every H-infinity requirement.
+    constraint values of every H-infinity requirement. ``n_active`` (set by the caller)
+    limits the call to the first slots: the NLP variant without the reserved (refinement)
+    slots evaluates only the base grid.
     """
 
-    fmap: ca.Function
+    fmaps: dict  # number of slots -> mapped slot function
     nslots: int
     n_theta: int
     omega_off: int
@@ -248,9 +252,11 @@ class _GridCall:
     specs: list  # (block, data_off, g_off, gsc_off, bound)
     rtol: float = 0.0
     rs_off: int = 0
+    n_active: int | None = None
+    g_off: int = 0  # first output row in the full NLP's g
 
     def __call__(self, x: ca.MX, p: ca.MX) -> ca.MX:
-        N = self.nslots
+        N = self.nslots if self.n_active is None else self.n_active
         theta = ca.repmat(x[: self.n_theta], 1, N)
         omega = p[self.omega_off : self.omega_off + N].T
         if self.nlift:
@@ -260,7 +266,7 @@ class _GridCall:
         datas, levs, nbs = [], [], []
         for blk, data_off, g_off, gsc_off, bound in self.specs:
             ps = blk.per_slot
-            datas.append(ca.reshape(p[data_off : data_off + ps * N], ps, N))
+            datas.append(ca.reshape(p[data_off : data_off + ps * self.nslots][: ps * N], ps, N))
             lev, nb = _level(x, p, g_off, gsc_off, bound, self.rtol)
             levs.append(lev)
             nbs.append(nb)
@@ -268,8 +274,18 @@ class _GridCall:
         lev = ca.repmat(ca.vertcat(*levs), 1, N)
         nb = ca.repmat(ca.vertcat(*nbs), 1, N)
         rs = p[self.rs_off : self.rs_off + N].T
-        res, cons = self.fmap(theta, lift, omega, data, lev, nb, rs)
+        res, cons = self.fmaps[N](theta, lift, omega, data, lev, nb, rs)
         return ca.vertcat(ca.vec(res), ca.vec(cons))
+
+    def rows(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """(x indices of the lifted unknowns, output rows) of the first ``n`` slots, in the
+        layout of the call over all slots."""
+        n_con = sum(spec[0].m for spec in self.specs)
+        xi = self.lift_off + np.arange(self.nlift * n)
+        gi = np.concatenate(
+            [np.arange(self.nlift * n), self.nlift * self.nslots + np.arange(n_con * n)]
+        )
+        return xi, gi
 
 
 @dataclass
@@ -315,6 +331,50 @@ class _Track:
         w = np.ones(self.n)
         w[: len(freqs)] = freqs
         return w
+
+
+class _Divergence(ca.Callback):
+    """IPOPT iteration callback that stops a solve whose primal infeasibility (largest bound
+    violation of g) has stayed above ``limit`` for ``patience`` iterations: the iterate has
+    left the region where the lifted responses and the Lyapunov certificate mean anything,
+    IPOPT then spends its time in heavily regularized factorizations (measured: 0.9 s per
+    iteration against 0.05 s), and the start is better restarted. Deterministic (no timing)."""
+
+    def __init__(self, name: str, nx: int, ng: int, np_: int, limit=10.0, patience=10):
+        ca.Callback.__init__(self)
+        self._dims = [nx, 1, ng, nx, ng, np_]
+        self.limit, self.patience = float(limit), int(patience)
+        self.lbg = np.full(ng, -np.inf)
+        self.ubg = np.full(ng, np.inf)
+        self.count = 0
+        self.stopped = False
+        self.construct(name, {})
+
+    def reset(self, lbg: np.ndarray, ubg: np.ndarray) -> None:
+        self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
+        self.count, self.stopped = 0, False
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self._dims[i], 1)
+
+    def eval(self, arg):
+        g = np.array(arg[2]).ravel()
+        viol = float(np.max(np.maximum(self.lbg - g, g - self.ubg), initial=0.0))
+        self.count = self.count + 1 if viol > self.limit else 0
+        self.stopped = self.count >= self.patience
+        return [1 if self.stopped else 0]
 
 
 def _lft_response(P11: CMat, P12: CMat, P21: CMat, P22: CMat, Kjw: CMat) -> CMat:
@@ -520,8 +580,11 @@ class SynthesisSolver:
             rs_off = p_off()
             p_parts.append(ca.SX.sym("rs", self.nslots))
             fslot = self._slot_function([g[0] for g in grid_specs])
+            fmaps = {self.nslots: fslot.map(self.nslots)}
+            if self.n_base < self.nslots:
+                fmaps[self.n_base] = fslot.map(self.n_base)
             call = _GridCall(
-                fslot.map(self.nslots),
+                fmaps,
                 self.nslots,
                 s.n_params,
                 omega_off,
@@ -594,8 +657,9 @@ class SynthesisSolver:
         xm = ca.MX.sym("x", x.numel())
         pm = ca.MX.sym("p", p.numel())
 
-        def assemble(xv: ca.MX, tracks: bool):
-            """Objective and constraints at ``xv`` (the tracked-peak terms when asked)."""
+        def assemble(xv: ca.MX, tracks: bool, record: bool = False):
+            """Objective and constraints at ``xv`` (the tracked-peak terms when asked);
+            ``record``: the layout of the full NLP (offsets of the MX terms are kept)."""
             fv, gv = fsx(xv, pm)
             gl, lo_l, hi_l = [gv], list(lbg), list(ubg)
             if mx_terms_h2 is not None:
@@ -607,16 +671,18 @@ class SynthesisSolver:
                     hi_l.append(ghi)
                 fv = fv + fcall(xv, pm)
             for call, lo, hi in mx_terms:
-                if isinstance(call, _Track):
-                    if not tracks:
-                        continue
+                if isinstance(call, _Track) and not tracks:
+                    continue
+                if record:
                     call.g_off = int(sum(v.size for v in lo_l))
                 gl.append(call(xv, pm))
                 lo_l.append(lo)
                 hi_l.append(hi)
             return fv, ca.vertcat(*gl), lo_l, hi_l
 
-        fm, gm, lbg_all, ubg_all = assemble(xm, True)
+        self._assemble = assemble
+        self._grid_call = next((c for c, _, _ in mx_terms if isinstance(c, _GridCall)), None)
+        fm, gm, lbg_all, ubg_all = assemble(xm, True, record=True)
         self.nx, self.np_, self.ng = x.numel(), p.numel(), gm.numel()
         self.lbg = np.concatenate(lbg_all) if lbg_all else np.zeros(0)
         self.ubg = np.concatenate(ubg_all) if ubg_all else np.zeros(0)
@@ -639,25 +705,11 @@ class SynthesisSolver:
         }
         ipopt.update({f"ipopt.{k}": v for k, v in opts.ipopt.items()})
         self.nlp = {"x": xm, "p": pm, "f": fm, "g": gm}
-        # without tracked peaks the slots are left out of the NLP altogether (inactive
-        # slots as free constraints change IPOPT's path)
-        self._keep_x = self._keep_g = None
-        self._nlps = {True: self.nlp, False: self.nlp}
-        if self._tracks:
-            tx = np.concatenate([np.arange(t.x_off, t.x_off + t.n) for t in self._tracks])
-            tg = np.concatenate([np.arange(t.g_off, t.g_off + 3 * t.n) for t in self._tracks])
-            self._keep_x = np.setdiff1d(np.arange(self.nx), tx)
-            self._keep_g = np.setdiff1d(np.arange(self.ng), tg)
-            nk = self._keep_x.size
-            xs = ca.MX.sym("xs", nk)
-            E = sp.csc_matrix((np.ones(nk), (self._keep_x, np.arange(nk))), shape=(self.nx, nk))
-            fill = np.zeros(self.nx)
-            fill[tx] = 1.0
-            fs, gs, _, _ = assemble(ca.mtimes(ca.DM(E), xs) + ca.DM(fill), False)
-            self._nlps[False] = {"x": xs, "p": pm, "f": fs, "g": gs}
+        self._variants: dict = {}
         self._ipopt_opts = ipopt
         self._solvers: dict = {}
-        self.solver = self._get_solver(False, cold=True)
+        self._watch: dict = {}
+        self.solver = self._get_solver(False, cold=True, full=False)
         self._tau = tau is not None
         self.build_time_s = time.perf_counter() - t0
         self.n_gram_unknowns = sum(gr.nv for _, gr in self._h2)
@@ -766,9 +818,39 @@ class SynthesisSolver:
         mf = self.problem.options.controller_max_frequency
         return None if mf is None or mf <= 0 else float(mf)
 
+    #: a stalled solve whose controller has a pole faster than this many times the upper
+    #: edge of the plant's band is diagnosed as running away (see :meth:`_runaway`)
+    RUNAWAY_FACTOR = 10.0
+
+    def _runaway(self, K: control.StateSpace) -> str | None:
+        """Diagnosis of a stalled solve whose controller poles run away: the objective's
+        infimum is then approached with an unbounded controller pole (a strictly proper
+        structure approximating a feedthrough, or a pole-zero pair drifting off), there is
+        no attained optimum and IPOPT creeps along the valley. None if the controller's
+        spectral radius is within ``RUNAWAY_FACTOR`` times the plant band (rad/s)."""
+        Ak = np.asarray(K.A)
+        if Ak.size == 0:
+            return None
+        rho = float(np.max(np.abs(np.linalg.eigvals(Ak))))
+        lim = self.RUNAWAY_FACTOR * self.plant_band()[1]
+        mf = self._max_frequency()
+        if rho <= lim or (mf is not None and mf <= lim):
+            return None
+        return (
+            f"controller pole magnitude {rho:.3g} rad/s > {self.RUNAWAY_FACTOR:g} x the plant "
+            f"band ({self.plant_band()[1]:.3g} rad/s): the optimum is approached with an "
+            "unbounded controller pole (a strictly proper controller approximating a "
+            "feedthrough?); set [solver] controller_max_frequency to bound it"
+        )
+
     def plant_band(self) -> tuple[float, float]:
         """Frequency band (rad/s) of the plant's resonant poles (damping ratio < 0.7; all
         poles if none), from which random initial controller poles are drawn."""
+        if getattr(self, "_band", None) is None:
+            self._band = self._plant_band()
+        return self._band
+
+    def _plant_band(self) -> tuple[float, float]:
         A = self.problem.plant.A
         ev = np.linalg.eigvals(A) if A.size else np.array([-1.0])
         mag = np.abs(ev)
@@ -824,11 +906,59 @@ class SynthesisSolver:
         return True
 
     # ------------------------------------------------------------------ one start
-    def _get_solver(self, tracks: bool, cold: bool):
-        """IPOPT for the NLP with or without the tracked-peak slots; ``cold=False``: the
+    def _variant(self, tracks: bool, full: bool) -> tuple[dict, np.ndarray | None, ...]:
+        """(NLP, kept x indices, kept g rows) of a variant of the full NLP: without the
+        tracked-peak slots (``tracks=False``) and/or without the reserved refinement slots
+        of the grid (``full=False``). Left-out unknowns and constraints are removed, not
+        freed: inactive slots as free constraints change IPOPT's path, and duplicated
+        padding frequencies cost evaluations and make the constraints degenerate."""
+        call = self._grid_call
+        tracks = tracks and bool(self._tracks)
+        full = full or call is None or self.n_base == self.nslots
+        key = (tracks, full)
+        if key in self._variants:
+            return self._variants[key]
+        if tracks and full:
+            self._variants[key] = (self.nlp, None, None)
+            return self._variants[key]
+        drop_x, drop_g = [np.zeros(0, int)], [np.zeros(0, int)]
+        fill = np.zeros(self.nx)
+        if not tracks:
+            for t in self._tracks:
+                drop_x.append(np.arange(t.x_off, t.x_off + t.n))
+                drop_g.append(np.arange(t.g_off, t.g_off + 3 * t.n))
+                fill[t.x_off : t.x_off + t.n] = 1.0
+        if not full:
+            xa, ga = call.rows(self.nslots)
+            xb, gb = call.rows(self.n_base)
+            drop_x.append(np.setdiff1d(xa, xb))
+            drop_g.append(call.g_off + np.setdiff1d(ga, gb))
+        keep_x = np.setdiff1d(np.arange(self.nx), np.concatenate(drop_x))
+        keep_g = np.setdiff1d(np.arange(self.ng), np.concatenate(drop_g))
+        nk = keep_x.size
+        xs = ca.MX.sym("xs", nk)
+        E = sp.csc_matrix((np.ones(nk), (keep_x, np.arange(nk))), shape=(self.nx, nk))
+        if call is not None and not full:
+            call.n_active = self.n_base
+        try:
+            fs, gs, _, _ = self._assemble(ca.mtimes(ca.DM(E), xs) + ca.DM(fill), tracks)
+        finally:
+            if call is not None:
+                call.n_active = None
+        if gs.numel() != keep_g.size:
+            raise AssertionError(f"NLP variant: {gs.numel()} rows, expected {keep_g.size}")
+        nlp = {"x": xs, "p": self.nlp["p"], "f": fs, "g": gs}
+        self._variants[key] = (nlp, keep_x, keep_g)
+        return self._variants[key]
+
+    def _is_full(self, full: bool) -> bool:
+        return full or self._grid_call is None or self.n_base == self.nslots
+
+    def _get_solver(self, tracks: bool, cold: bool, full: bool = True):
+        """IPOPT for a variant of the NLP (see :meth:`_variant`); ``cold=False``: the
         re-solve warm-started from a primal-dual point (adaptive rounds)."""
         tracks = tracks and bool(self._tracks)
-        key = (tracks, cold)
+        key = (tracks, cold, self._is_full(full))
         if key not in self._solvers:
             opts = dict(self._ipopt_opts)
             if not cold:
@@ -843,17 +973,28 @@ class SynthesisSolver:
                         "ipopt.mu_init": 1e-6,
                     }
                 )
-            name = "synth" + ("_tracked" if tracks else "") + ("" if cold else "_warm")
-            self._solvers[key] = ca.nlpsol(name, "ipopt", self._nlps[tracks], opts)
+            name = (
+                "synth"
+                + ("_tracked" if tracks else "")
+                + ("" if full else "_base")
+                + ("" if cold else "_warm")
+            )
+            nlp = self._variant(tracks, full)[0]
+            cb = _Divergence(name + "_watch", nlp["x"].numel(), nlp["g"].numel(), nlp["p"].numel())
+            opts["iteration_callback"] = cb
+            self._solvers[key] = ca.nlpsol(name, "ipopt", nlp, opts)
+            self._watch[key] = cb
         return self._solvers[key]
 
-    def _call(self, tracks: bool, cold: bool, args: dict) -> tuple[dict, dict]:
+    def _call(self, tracks: bool, cold: bool, args: dict, full: bool = True) -> tuple[dict, dict]:
         """Run IPOPT on the full-size point ``args`` (x0, lbx, ... in the coordinates of the
-        NLP with tracks); the solution is returned in the same coordinates."""
-        solver = self._get_solver(tracks, cold)
-        small = not (tracks and self._tracks) and self._keep_x is not None
-        if small:
-            kx, kg = self._keep_x, self._keep_g
+        full NLP); the solution is returned in the same coordinates."""
+        solver = self._get_solver(tracks, cold, full)
+        _nlp, kx, kg = self._variant(tracks, full)
+        watch = self._watch[(tracks and bool(self._tracks), cold, self._is_full(full))]
+        sel = slice(None) if kg is None else kg
+        watch.reset(np.asarray(args["lbg"], float)[sel], np.asarray(args["ubg"], float)[sel])
+        if kx is not None:
             a = {"p": args["p"]}
             for k in ("x0", "lbx", "ubx", "lam_x0"):
                 if k in args:
@@ -862,7 +1003,7 @@ class SynthesisSolver:
                 if k in args:
                     a[k] = np.asarray(args[k], float).ravel()[kg]
             sol = solver(**a)
-            x = np.ones(self.nx)
+            x = np.asarray(args["x0"], float).ravel().copy()
             x[kx] = np.array(sol["x"]).ravel()
             lam_x = np.zeros(self.nx)
             lam_x[kx] = np.array(sol["lam_x"]).ravel()
@@ -872,7 +1013,10 @@ class SynthesisSolver:
         else:
             sol = solver(**args)
             sol = {k: np.array(sol[k]).ravel() for k in ("x", "lam_x", "lam_g", "f")}
-        return sol, solver.stats()
+        st = dict(solver.stats())
+        if watch.stopped:
+            st["return_status"] = "Diverged_Infeasibility"
+        return sol, st
 
     def _warm(
         self,
@@ -994,6 +1138,28 @@ class SynthesisSolver:
             out[r.name] = [w for w, _ in peaks if w > 0]
         return out
 
+    def grid_slots(self, base: np.ndarray | None = None, extra=()) -> np.ndarray:
+        """Frequencies (rad/s) of all grid slots: the base grid, the refinement frequencies
+        ``extra``, and the unused reserved slots (left out of the NLP variants that do not
+        need them; in the full NLP they repeat the last base frequency)."""
+        base = self.grid if base is None else np.asarray(base, float)
+        slots = np.concatenate([base, np.asarray(list(extra), float)])
+        if slots.size < self.nslots:
+            slots = np.concatenate([slots, np.full(self.nslots - slots.size, base[-1])])
+        return slots
+
+    def _with_peak_clusters(self, K: control.StateSpace, extra: list[float]) -> list[float]:
+        """``extra`` plus 3-point clusters at the (at most 4) exact local peaks above half
+        the bound of each H-infinity constraint at controller ``K``, within the reserved
+        slots."""
+        out = list(extra)
+        for r, _b, _g in self._hinf:
+            if r.role == "constraint":
+                cl = weighted_channel_plant(self.problem.plant, r).closed_loop(K)
+                for w, _v in local_peaks(cl, self.grid, 0.5 * r.bound, 4):
+                    out += [v for v in _cluster(w)[1:4] if v not in out]
+        return out[: self.nslots - self.n_base]
+
     def _tracked_now(self, x: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
         """Frequencies (rad/s) of the tracked slots at the NLP point (x, p)."""
         return {
@@ -1032,18 +1198,25 @@ class SynthesisSolver:
         tracking_off = False  # set when a tracked round stalled
         last_ok = None  # (theta, sol) of the last converged solve
         best = None  # (theta, verification, status) of the best verified solve
+        notes: list[str] = []
+        polished = False  # a run-away stall got its tracked re-solve
         while True:
-            slots = np.concatenate([base, np.array(extra, float)])
-            if slots.size < self.nslots:
-                slots = np.concatenate([slots, np.full(self.nslots - slots.size, base[-1])])
+            slots = self.grid_slots(base, extra)
             x0, p = self._warm(theta, slots, tracks)
             lbx, ubx, lbg, ubg = self._bounds(tracks)
             args = dict(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
             if not cold:
                 # re-solve on the refined grid, warm-started from the previous primal-dual point
                 xw, lxw, lgw = self._reset_tracks(sol["x"], sol["lam_x"], sol["lam_g"])
+                if self._grid_call is not None and self._nlift:
+                    # lifted responses at the current controller and slot frequencies (new
+                    # slots, and those left out of the previous variant)
+                    li = self._grid_call.rows(self.nslots)[0]
+                    xw[li] = x0[li]
                 args.update(x0=xw, lam_x0=lxw, lam_g0=lgw)
-            sol, st = self._call(any(tracks.values()), cold, args)
+            # the reserved slots join the NLP once refinement frequencies or tracks exist
+            full = bool(extra) or any(tracks.values())
+            sol, st = self._call(any(tracks.values()), cold, args, full)
             status = st.get("return_status", "unknown")
 
             iters += int(st.get("iter_count", 0))
@@ -1110,17 +1283,32 @@ class SynthesisSolver:
             if use_tracks and ver.closed_loop_stable and converged and (bad or new):
                 seeds = self._seed_tracks(K, ver)
             history[-1]["tracked"] = {k: [float(w) for w in v] for k, v in seeds.items() if v}
-            if not converged and restarts < opts.restarts and ver.closed_loop_stable:
+            runaway = None if converged else self._runaway(K)
+            if runaway is not None:
+                # a restart from the initial controller would run the same way
+                history[-1]["diagnosis"] = runaway
+                if runaway not in notes:
+                    notes.append(runaway)
+                if not polished and use_tracks and ver.closed_loop_stable and not ver.verified:
+                    # one warm re-solve with the stalled iterate's exact peaks tracked, so
+                    # that the start reports a verified controller of that valley
+                    polished = True
+                    tracks = self._seed_tracks(K, ver)
+                    extra = self._with_peak_clusters(K, extra)
+                    history[-1]["polish"] = "tracked warm re-solve from the stalled iterate"
+                    cold = False
+                    continue
+            if (
+                not converged
+                and runaway is None
+                and restarts < opts.restarts
+                and ver.closed_loop_stable
+            ):
                 # the solve stalled, typically while exploiting gaps of the grid: the local
                 # peaks of the stalled iterate join the grid, and the start begins again
                 # from its initial controller (a cold start from the stalled iterate stays
                 # in the region it had reached)
-                for r, _b, _g in self._hinf:
-                    if r.role == "constraint":
-                        cl = weighted_channel_plant(prob.plant, r).closed_loop(K)
-                        for w, _v in local_peaks(cl, self.grid, 0.5 * r.bound, 4):
-                            extra += [v for v in _cluster(w)[1:4] if v not in extra]
-                extra = extra[: self.nslots - self.n_base]
+                extra = self._with_peak_clusters(K, extra)
                 tracks = {}
                 theta = np.asarray(theta0, float)
                 restarts += 1
@@ -1161,4 +1349,5 @@ class SynthesisSolver:
             grid_size=int(base.size + len(extra)),
             nlp_objective=fval,
             history=history,
+            notes=notes,
         )

@@ -1,6 +1,8 @@
 """Exact verification of a controller against a synthesis problem (never skipped).
 
-* closed-loop poles: eigenvalues of the closed-loop A, stable with ``Re < -margin``;
+* closed-loop poles: eigenvalues of the closed-loop A, stable with
+  ``Re < -max(margin, 1e-9 rho(A))`` (:func:`stable_poles`: a pole within rounding distance
+  of the axis, e.g. a near-cancellation at s = 1e-14, is not taken as stable);
 * controller poles when the problem requires a stable controller;
 * H-infinity norms: SLICOT ab13dd through :func:`control.linfnorm` on ``W_L G W_R``
   (exact, not the synthesis grid), with the peak frequency;
@@ -21,7 +23,22 @@ from .plant import ss_matrices
 from .requirements import Requirement, SynthesisProblem
 from .weighting import weighted_channel_plant
 
-__all__ = ["Verification", "verify", "h2_norm", "hinf_norm"]
+__all__ = ["Verification", "verify", "h2_norm", "hinf_norm", "stable_poles"]
+
+#: poles with Re(s) >= -STABILITY_RTOL * (spectral radius) count as on the axis
+STABILITY_RTOL = 1e-9
+
+
+def stable_poles(eigs: np.ndarray, margin: float = 0.0) -> tuple[bool, float]:
+    """(stable, max Re) of the eigenvalues ``eigs`` (rad/s): stable when every real part is
+    below ``-max(margin, STABILITY_RTOL * max|eigs|)``, so that eigenvalues indistinguishable
+    from the imaginary axis in floating point do not count as stable."""
+    eigs = np.asarray(eigs)
+    if eigs.size == 0:
+        return True, -np.inf
+    mr = float(np.max(eigs.real))
+    tol = max(margin, STABILITY_RTOL * float(np.max(np.abs(eigs))))
+    return bool(mr < -tol), mr
 
 
 def structural_minimal(sys: control.StateSpace) -> control.StateSpace:
@@ -44,7 +61,7 @@ def h2_norm(sys: control.StateSpace) -> float:
         return float("inf")
     if A.size == 0:
         return 0.0
-    if np.max(np.linalg.eigvals(A).real) >= 0:
+    if not stable_poles(np.linalg.eigvals(A))[0]:
         return float("inf")
     P = sla.solve_continuous_lyapunov(A, -B @ B.T)
     return float(np.sqrt(max(np.trace(C @ P @ C.T), 0.0)))
@@ -53,7 +70,7 @@ def h2_norm(sys: control.StateSpace) -> float:
 def hinf_norm(sys: control.StateSpace) -> tuple[float, float]:
     """(H-infinity norm, peak frequency in rad/s) by SLICOT ab13dd (inf if unstable)."""
     A, B, C, D = ss_matrices(sys)
-    if A.size and np.max(np.linalg.eigvals(A).real) >= 0:
+    if A.size and not stable_poles(np.linalg.eigvals(A))[0]:
         return float("inf"), float("nan")
     if A.size == 0:
         return float(np.linalg.norm(D, 2)), 0.0
@@ -120,10 +137,11 @@ def verify(problem: SynthesisProblem, K, rtol: float | None = None) -> Verificat
     msgs: list[str] = []
     cl = problem.plant.closed_loop(K)
     A = np.asarray(cl.A)
-    mr = float(np.max(np.linalg.eigvals(A).real)) if A.size else -np.inf
-    stable = mr < -opts.stability_margin
+    stable, mr = stable_poles(np.linalg.eigvals(A) if A.size else [], opts.stability_margin)
     if not stable:
-        msgs.append(f"closed loop unstable: max Re(pole) = {mr:.4e} >= -{opts.stability_margin:g}")
+        msgs.append(
+            f"closed loop unstable: max Re(pole) = {mr:.4e} (margin {opts.stability_margin:g})"
+        )
     kst, kmr = None, None
     if problem.controller_stable:
         Ak = np.asarray(ss_matrices(K)[0])
