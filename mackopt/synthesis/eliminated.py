@@ -195,8 +195,19 @@ class _Lyap:
 
     def solve(self, M: np.ndarray, factor: np.ndarray | None = None) -> np.ndarray:
         """X with A X + X A' + M = 0 (``M = F F'`` when ``factor`` F is given)."""
+        return self._solve(M, factor, adjoint=False)
+
+    def solve_adjoint(self, N: np.ndarray, factor: np.ndarray | None = None) -> np.ndarray:
+        """X with A' X + X A + N = 0 (``N = F' F`` when ``factor`` F is given)."""
+        return self._solve(N, None if factor is None else factor.T, adjoint=True)
+
+    def _solve(self, M: np.ndarray, factor: np.ndarray | None, adjoint: bool) -> np.ndarray:
+        """``op X + X op' + M = 0`` with ``op = A`` or ``A'`` (``M = F F'`` from ``factor``);
+        ``A' = V^-T diag(lam) V'`` is the same eigenbasis with ``V`` and ``V^-T`` swapped."""
         if self._eig is not None:
             lam, V, Vi, L = self._eig
+            if adjoint:
+                V, Vi = Vi.T, V.T
             if factor is not None:
                 Ft = Vi @ factor
                 Mt = Ft @ Ft.T
@@ -205,25 +216,8 @@ class _Lyap:
             X = (V @ (-Mt / L) @ V.T).real
         else:
             T, U = self._schur
-            Y, scale, info = sla.lapack.dtrsyl(T, T, -(U.T @ M @ U), trana="N", tranb="T")
-            if info < 0:
-                raise ValueError("trsyl failed")
-            X = U @ (Y / scale) @ U.T
-        return 0.5 * (X + X.T)
-
-    def solve_adjoint(self, N: np.ndarray, factor: np.ndarray | None = None) -> np.ndarray:
-        """X with A' X + X A + N = 0 (``N = F' F`` when ``factor`` F is given)."""
-        if self._eig is not None:
-            lam, V, Vi, L = self._eig
-            if factor is not None:
-                Ft = factor @ V
-                Nt = Ft.T @ Ft
-            else:
-                Nt = V.T @ N @ V
-            X = (Vi.T @ (-Nt / L) @ Vi).real
-        else:
-            T, U = self._schur
-            Y, scale, info = sla.lapack.dtrsyl(T, T, -(U.T @ N @ U), trana="T", tranb="N")
+            ta, tb = ("T", "N") if adjoint else ("N", "T")
+            Y, scale, info = sla.lapack.dtrsyl(T, T, -(U.T @ M @ U), trana=ta, tranb=tb)
             if info < 0:
                 raise ValueError("trsyl failed")
             X = U @ (Y / scale) @ U.T
