@@ -306,3 +306,22 @@ def test_pool_solver_build_error_and_repeated_crashes_abort(problem, tmp_path):
     with pytest.raises(BatchError, match="worker processes died in 3 starts"):
         run_batch(problem, 5, jobs=2, progress=False,
                   solver_factory=FakeFactory(crash_on=tuple(range(5))))  # fmt: skip
+
+
+def test_progress_line_names_a_run_away_controller_pole():
+    from mackopt.synthesis.multistart import _format_line
+
+    rec = {
+        "start": 3,
+        "status": "ok",
+        "objective": 1.02,
+        "verified": False,
+        "ipopt_status": "Maximum_Iterations_Exceeded",
+        "time_s": 12.0,
+        "notes": ["controller pole magnitude 39 rad/s > 10 x the plant band ..."],
+    }
+    line = _format_line(rec, 4, 8)
+    assert "NOT verified (Maximum_Iterations_Exceeded)" in line
+    assert "controller_max_frequency" in line
+    rec["notes"] = []
+    assert "controller_max_frequency" not in _format_line(rec, 4, 8)

@@ -357,6 +357,8 @@ def _format_line(rec: dict, done: int, total: int) -> str:
         status = rec.get("ipopt_status")
         if status:
             text += f" ({status})"
+    if any("controller pole magnitude" in n for n in rec.get("notes") or []):
+        text += " [controller pole ran away: see controller_max_frequency]"
     return head + text + tail
 
 
