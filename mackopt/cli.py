@@ -4,6 +4,10 @@ Commands:
 
 * ``mackopt synth PROBLEM.toml``: multi-start structured synthesis of a problem file
   (see ``docs/problem-files.md``).
+* ``mackopt run PROBLEM.toml``: the main job: the same batch, then the LQG baseline, the
+  evaluation on the file's ``[full_model]`` and a report (``report.md``, ``result.json``,
+  PNG figures; :mod:`mackopt.analysis.report`).
+* ``mackopt compare A.json B.json ...``: results of ``run`` side by side.
 * ``mackopt gl data|romset|evaluate``: the Ginzburg-Landau benchmark: DATA.npz, identified
   ROM set, evaluation of a controller on the full model (``docs/ginzburg-landau.md``).
 
@@ -69,8 +73,11 @@ def _user_errors() -> tuple[type[BaseException], ...]:
 
     errors.append(FlowError)
     from .analysis.closedloop import ClosedLoopError
+    from .analysis.margins import MarginError
+    from .analysis.report import ReportError
+    from .synthesis.baselines import BaselineError
 
-    errors.append(ClosedLoopError)
+    errors += [ClosedLoopError, MarginError, ReportError, BaselineError]
     return tuple(errors)
 
 
@@ -97,16 +104,8 @@ def _seed(text: str) -> int:
     return v
 
 
-def _add_synth(sub: Any) -> None:
-    p = sub.add_parser(
-        "synth",
-        help="multi-start structured H2/H-infinity synthesis of a problem file",
-        description=(
-            "Run a multi-start structured synthesis of PROBLEM.toml and report the best "
-            "verified controller. Finished starts are kept in the output directory; "
-            "rerunning the same command resumes the batch."
-        ),
-    )
+def _add_batch_args(p: argparse.ArgumentParser) -> None:
+    """The arguments of a multi-start batch (``synth`` and ``run``)."""
     p.add_argument("problem", metavar="PROBLEM.toml", help="problem file (docs/problem-files.md)")
     p.add_argument(
         "--starts", type=_positive_int, help="number of starts (default: [starts].count, or 10)"
@@ -133,6 +132,19 @@ def _add_synth(sub: Any) -> None:
         "--retry-errors", action="store_true", help="re-run the starts that ended in an error"
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no per-start progress lines")
+
+
+def _add_synth(sub: Any) -> None:
+    p = sub.add_parser(
+        "synth",
+        help="multi-start structured H2/H-infinity synthesis of a problem file",
+        description=(
+            "Run a multi-start structured synthesis of PROBLEM.toml and report the best "
+            "verified controller. Finished starts are kept in the output directory; "
+            "rerunning the same command resumes the batch."
+        ),
+    )
+    _add_batch_args(p)
     p.set_defaults(handler=_synth)
 
 
@@ -150,7 +162,9 @@ _BEST_KEYS = (
 )
 
 
-def _synth(args: argparse.Namespace) -> int:
+def _batch(args: argparse.Namespace) -> tuple[Any, Any, Path, int]:
+    """Load the problem file and run (or resume) its batch as ``synth`` does:
+    ``(problem file, BatchResult, output directory, seed)``. KeyboardInterrupt propagates."""
     from .problems import load_problem_file
     from .synthesis.multistart import run_batch
 
@@ -159,32 +173,45 @@ def _synth(args: argparse.Namespace) -> int:
     n_starts = args.starts if args.starts is not None else run.starts
     seed = args.seed if args.seed is not None else run.seed
     jobs = args.jobs if args.jobs is not None else run.jobs
-    out = args.out if args.out is not None else Path("results") / Path(args.problem).stem
+    out = _out_dir(args)
     if n_starts < len(run.initial):
         raise _Fail(
             f"--starts {n_starts} is fewer than the {len(run.initial)} initial controllers of "
             f"{args.problem} (they count as starts)"
         )
+    result = run_batch(
+        pf.problem,
+        n_starts,
+        seed=seed,
+        jobs=jobs,
+        scheduler=args.scheduler,
+        out_dir=out,
+        initial=run.initial,
+        progress=not args.quiet,
+        solver_factory=args.solver_factory,
+        retry_errors=args.retry_errors,
+    )
+    return pf, result, out, seed
+
+
+def _out_dir(args: argparse.Namespace) -> Path:
+    return args.out if args.out is not None else Path("results") / Path(args.problem).stem
+
+
+def _interrupted(args: argparse.Namespace) -> int:
+    print(
+        f"{PROG}: interrupted; the finished starts are kept in {_out_dir(args)} "
+        "(rerun the same command to resume)",
+        file=sys.stderr,
+    )
+    return 130
+
+
+def _synth(args: argparse.Namespace) -> int:
     try:
-        result = run_batch(
-            pf.problem,
-            n_starts,
-            seed=seed,
-            jobs=jobs,
-            scheduler=args.scheduler,
-            out_dir=out,
-            initial=run.initial,
-            progress=not args.quiet,
-            solver_factory=args.solver_factory,
-            retry_errors=args.retry_errors,
-        )
+        pf, result, out, seed = _batch(args)
     except KeyboardInterrupt:
-        print(
-            f"{PROG}: interrupted; the finished starts are kept in {out} "
-            "(rerun the same command to resume)",
-            file=sys.stderr,
-        )
-        return 130
+        return _interrupted(args)
     best = result.best_verified or result.best_unverified
     s = result.summary
     if args.json:
@@ -257,6 +284,93 @@ def _summary_text(pf: Any, result: Any, out: Path) -> str:
                 text = np.array2string(M, prefix=f"  {key} = ")
                 lines.append(f"  {key} = {text}")
     return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------- run, compare
+
+
+def _add_run(sub: Any) -> None:
+    p = sub.add_parser(
+        "run",
+        help="the main job: synthesis batch, LQG baseline, full-model evaluation, report",
+        description=(
+            "Run (or resume) the multi-start batch of PROBLEM.toml exactly as `mackopt synth`, "
+            "then compute the LQG baseline on the same plant, evaluate both controllers on "
+            "the full model named by the file's [full_model] table, and write report.md, "
+            "result.json and PNG figures into the output directory."
+        ),
+    )
+    _add_batch_args(p)
+    p.add_argument(
+        "--lqg",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="compute the LQG baseline (default: yes, for noise-amplifier plants)",
+    )
+    p.add_argument(
+        "--full-model",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="evaluate on the problem file's [full_model] when it names one (default: yes)",
+    )
+    p.set_defaults(handler=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    import time
+
+    from .analysis.report import write_report
+
+    t0 = time.perf_counter()
+    try:
+        pf, result, out, _seed = _batch(args)
+    except KeyboardInterrupt:
+        return _interrupted(args)
+    if not args.quiet:
+        print(_summary_text(pf, result, out), file=sys.stderr)
+    if result.best_verified is None and result.best_unverified is None:
+        print(f"{PROG}: no start produced a controller: no report", file=sys.stderr)
+        return 1
+    log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    doc = write_report(pf, result, out, lqg=args.lqg, full_model=args.full_model, log=log)
+    total = time.perf_counter() - t0
+    if args.json:
+        json.dump({**doc, "out_dir": str(out), "wall_time_s": total}, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(f"report: {out / 'report.md'} ({total:.1f} s in all)")
+    if result.best_verified is None:
+        print(f"{PROG}: no start verified; the report shows the best unverified one",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    return 0
+
+
+def _add_compare(sub: Any) -> None:
+    p = sub.add_parser(
+        "compare",
+        help="put several result.json files of `mackopt run` side by side",
+        description=(
+            "Read result.json files of `mackopt run` on the same performance sensors (e.g. "
+            "feedback and feedforward designs of one flow), print a table (objective, H2 "
+            "ratios, ||S||, ||KS||, margins, structured vs LQG) and write compare.md and "
+            "compare_h2.png."
+        ),
+    )
+    p.add_argument("results", metavar="RESULT.json", nargs="+", type=Path)
+    p.add_argument("--out", metavar="DIR", type=Path, help="write compare.md and compare_h2.png")
+    p.set_defaults(handler=_compare)
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from .analysis.report import compare_results, compare_table, write_compare
+
+    docs = compare_results(args.results)
+    print(compare_table(docs), end="")
+    if args.out is not None:
+        md, png = write_compare(docs, args.out)
+        print(f"wrote {md} and {png}")
+    return 0
 
 
 # ---------------------------------------------------------------------------- gl
@@ -340,6 +454,8 @@ from .ident.cli import add_ident  # noqa: E402  (ident's parser lives with ident
 
 COMMANDS: tuple[Callable[[Any], None], ...] = (
     _add_synth,
+    _add_run,
+    _add_compare,
     add_ident,
     add_lst,
     add_lst_map,

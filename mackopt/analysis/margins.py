@@ -293,11 +293,15 @@ def _default_omega(L: control.StateSpace, num: int = 4000) -> np.ndarray:
     return np.unique(np.concatenate([np.logspace(lo, hi, num), mags]))
 
 
-def plot_nyquist(G, K, path: str | Path, omega: np.ndarray | None = None) -> Path:
+def plot_nyquist(
+    G, K, path: str | Path, omega: np.ndarray | None = None, annotate: bool = False
+) -> Path:
     """Save the Nyquist plot of ``L = -G K`` (positive and negative frequencies) as a PNG,
     with the unit circle, the critical point ``(-1, 0)`` and the modulus-margin circle
-    (centre -1, radius ``1/||S||_inf``). ``omega`` in rad/s (default: from L's poles).
-    Uses matplotlib's Agg canvas directly (no pyplot state). Returns the path."""
+    (centre -1, radius ``1/||S||_inf``). ``omega`` in rad/s (default: from L's poles);
+    ``annotate``: also print the gain, phase, modulus and delay margins of
+    :func:`loop_margins` in the plot. Uses matplotlib's Agg canvas directly (no pyplot
+    state). Returns the path."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -305,7 +309,8 @@ def plot_nyquist(G, K, path: str | Path, omega: np.ndarray | None = None) -> Pat
     om = _default_omega(L) if omega is None else np.asarray(omega, dtype=float)
     Lw = _eval(L, om)
     Lw = Lw[np.isfinite(Lw)]
-    mm = loop_margins(G, K)["modulus_margin"]
+    margins = loop_margins(G, K)
+    mm = margins["modulus_margin"]
 
     fig = Figure(figsize=(6, 6))
     FigureCanvasAgg(fig)
@@ -326,6 +331,15 @@ def plot_nyquist(G, K, path: str | Path, omega: np.ndarray | None = None) -> Pat
     ax.set_ylabel("Im L")
     ax.set_title("Nyquist plot of L = -G K")
     ax.legend(loc="best", fontsize=8)
+    if annotate:
+        text = "\n".join(
+            f"{label} = {_fmt(margins[key])}"
+            for label, key in (("GM [dB]", "gain_margin_db"), ("PM [deg]", "phase_margin"),
+                               ("modulus margin", "modulus_margin"),
+                               ("delay margin", "delay_margin"))
+        )  # fmt: skip
+        ax.text(0.02, 0.02, text, transform=ax.transAxes, fontsize=8, va="bottom",
+                bbox={"boxstyle": "round", "fc": "white", "ec": "0.7"})  # fmt: skip
     path = Path(path)
     fig.savefig(path, dpi=120, format="png")
     return path

@@ -2,6 +2,7 @@
 
 from .loader import (
     DEFAULT_STARTS,
+    FullModelSpec,
     ProblemError,
     ProblemFile,
     RunSettings,
@@ -13,6 +14,7 @@ from .loader import (
 
 __all__ = [
     "DEFAULT_STARTS",
+    "FullModelSpec",
     "ProblemError",
     "ProblemFile",
     "RunSettings",

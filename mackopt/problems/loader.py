@@ -37,6 +37,7 @@ from ..synthesis.requirements import (
 from ..synthesis.structures import STRUCTURES, ControllerStructure, StructureError
 
 __all__ = [
+    "FullModelSpec",
     "ProblemError",
     "ProblemFile",
     "RunSettings",
@@ -50,7 +51,16 @@ __all__ = [
 DEFAULT_STARTS = 10
 """Number of starts when neither ``[starts].count`` nor ``--starts`` is given."""
 
-_TOP_KEYS = ("problem", "plant", "controller", "requirement", "objective", "solver", "starts")
+_TOP_KEYS = (
+    "problem",
+    "plant",
+    "controller",
+    "requirement",
+    "objective",
+    "solver",
+    "starts",
+    "full_model",
+)
 _PROBLEM_KEYS = ("name", "description")
 _PLANT_KEYS = ("lft", "romset", "setup", "sensors", "channels", "w_names", "z_names")
 _CHANNEL_KEYS = ("w", "z")
@@ -70,6 +80,9 @@ _STARTS_KEYS = ("count", "seed", "jobs", "initial")
 _WEIGHT_KEYS = ("gain", "num", "den", "A", "B", "C", "D")
 _INITIAL_KEYS = ("A", "B", "C", "D", "theta", "Kp", "Ki", "Kd", "N")
 _SETUPS = ("feedback", "feedforward")
+_FULL_MODEL_KINDS = ("ginzburg-landau", "frequency-data")
+_GL_FLOAT_KEYS = ("U", "c_u", "c_d", "mu0", "mu2", "b", "sigma", "x_w", "x_u", "x_y")
+_FULL_MODEL_KEYS = ("kind", "setup", "path", "n", "x_z", "sensors", *_GL_FLOAT_KEYS)
 
 
 class ProblemError(ValueError):
@@ -103,13 +116,36 @@ class RunSettings:
 
 
 @dataclass
+class FullModelSpec:
+    """The ``[full_model]`` table: the full linear model a design is evaluated on.
+
+    ``kind``: ``"ginzburg-landau"`` (:class:`mackopt.flow.ginzburg_landau.GinzburgLandau`,
+    built from ``config``, a validated ``GLConfig``) or ``"frequency-data"`` (reserved for
+    the compressible solver's frequency responses, not available yet). ``setup``: the
+    evaluation set-up (``feedback`` or ``feedforward``; default: the ROM set's).
+    """
+
+    kind: str
+    setup: str
+    config: Any = None
+    path: Path | None = None
+
+
+@dataclass
 class ProblemFile:
-    """A loaded problem file: the synthesis problem and its run settings."""
+    """A loaded problem file: the synthesis problem and its run settings.
+
+    ``romset``: the ROM set of a ``[plant].romset`` plant (set-up applied, all its sensors:
+    ``[plant].sensors`` selects the plant's; None for an LFT plant); ``full_model``: the
+    ``[full_model]`` table (or None).
+    """
 
     path: Path
     problem: SynthesisProblem
     run: RunSettings
     description: str = ""
+    romset: Any = None
+    full_model: FullModelSpec | None = None
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -126,6 +162,8 @@ class _Ctx:
     def __init__(self, file: str, base: Path) -> None:
         self.file = file
         self.base = base
+        self.romset: Any = None  # the ROM set of a romset plant, once loaded (sensors chosen)
+        self.romset_all: Any = None  # the same with all its sensors
 
     def error(self, key: str, message: str) -> ProblemError:
         return ProblemError(self.file, key, message)
@@ -488,7 +526,10 @@ def _load_romset(ctx: _Ctx, t: Mapping, where: str) -> LFTPlant:
                     f"unknown sensor {s!r}{_suggest(s, known)}; the ROM set has {', '.join(known)}",
                 )
     try:
-        return rs.plant(sensors=sensors)
+        plant = rs.plant(sensors=sensors)
+        ctx.romset = rs.subset(sensors) if sensors is not None else rs
+        ctx.romset_all = rs
+        return plant
     except (PlantError, ValueError, KeyError) as exc:
         key = f"{where}.sensors" if sensors is not None else f"{where}.romset"
         raise ctx.error(key, str(exc)) from None
@@ -502,17 +543,21 @@ def _romset_sensors(rs: Any) -> list[str] | None:
     return None
 
 
+def _required_choice(ctx: _Ctx, t: Mapping, key: str, where: str, choices) -> str:
+    """A required string key that must be one of ``choices``."""
+    v = _get_str(ctx, t, key, where, None, choices=choices)
+    if v is None:
+        raise ctx.error(f"{where}.{key}", f"required key missing (one of {', '.join(choices)})")
+    return v
+
+
 def _load_structure(ctx: _Ctx, data: Mapping, plant: LFTPlant) -> tuple[ControllerStructure, bool]:
     where = "[controller]"
     if "controller" not in data:
         raise ctx.error(where, "required table missing")
     t = ctx.table(data["controller"], where)
     ctx.check_keys(t, _CONTROLLER_KEYS, where)
-    kind = _get_str(ctx, t, "structure", where, None, choices=STRUCTURES)
-    if kind is None:
-        raise ctx.error(
-            f"{where}.structure", f"required key missing (one of {', '.join(STRUCTURES)})"
-        )
+    kind = _required_choice(ctx, t, "structure", where, STRUCTURES)
     fixed = {"static": 0, "pid": 2}
     order = _get_int(ctx, t, "order", where, None, minimum=0)
     if kind in fixed:
@@ -786,6 +831,72 @@ def _load_run(ctx: _Ctx, data: Mapping, s: ControllerStructure) -> RunSettings:
     return RunSettings(starts=count, seed=seed, jobs=jobs, initial=initial)
 
 
+def _load_full_model(ctx: _Ctx, data: Mapping) -> FullModelSpec | None:
+    """The optional ``[full_model]`` table (docs/problem-files.md)."""
+    if "full_model" not in data:
+        return None
+    where = "[full_model]"
+    t = ctx.table(data["full_model"], where)
+    ctx.check_keys(t, _FULL_MODEL_KEYS, where)
+    kind = _required_choice(ctx, t, "kind", where, _FULL_MODEL_KINDS)
+    if ctx.romset is None:
+        raise ctx.error(where, "needs a [plant].romset plant (the noise-amplifier set-up)")
+    setup = _get_str(ctx, t, "setup", where, ctx.romset.setup, choices=_SETUPS)
+    if setup != ctx.romset.setup:
+        raise ctx.error(
+            f"{where}.setup",
+            f"is {setup!r} but the problem's ROM set is used as {ctx.romset.setup!r}; "
+            "the full model is evaluated in the design's set-up",
+        )
+    if kind == "frequency-data":
+        raise ctx.error(
+            f"{where}.kind",
+            "'frequency-data' (frequency responses of the compressible solver) is not "
+            'available yet; use kind = "ginzburg-landau" or leave [full_model] out',
+        )
+    if "path" in t:
+        raise ctx.error(f"{where}.path", "only used with kind = 'frequency-data'")
+    from ..flow.gas import FlowError
+    from ..flow.ginzburg_landau import GLConfig
+
+    # defaults: the model the ROM set was identified from (meta["ginzburg_landau"])
+    meta = ctx.romset_all.meta.get("ginzburg_landau") if ctx.romset_all is not None else None
+    kw: dict[str, Any] = {}
+    if isinstance(meta, dict):
+        for key in (*_GL_FLOAT_KEYS, "n", "x_z"):
+            if key in meta and meta[key] is not None:
+                kw[key] = tuple(meta[key]) if key == "x_z" else meta[key]
+        if len(kw.get("x_z", ())) == len(ctx.romset_all.sensors):
+            kw["sensors"] = tuple(ctx.romset_all.sensors)
+    for key in _GL_FLOAT_KEYS:
+        if key in t:
+            kw[key] = _get_float(ctx, t, key, where)
+    if "n" in t:
+        kw["n"] = _get_int(ctx, t, "n", where, minimum=8)
+    if "x_z" in t:
+        kw["x_z"] = tuple(_vector(ctx, t["x_z"], f"{where}.x_z"))
+        kw.pop("sensors", None)
+    if "sensors" in t:
+        v = t["sensors"]
+        if not isinstance(v, list) or not v or not all(isinstance(x, str) for x in v):
+            raise ctx.error(f"{where}.sensors", "expected a non-empty array of sensor names")
+        kw["sensors"] = tuple(v)
+    if setup == "feedforward":
+        kw.setdefault("x_y", -7.0)
+    try:
+        config = GLConfig(setup=setup, **kw)
+    except FlowError as exc:
+        raise ctx.error(where, f"invalid Ginzburg-Landau model: {exc}") from None
+    missing = [s for s in ctx.romset.sensors if s not in config.sensor_names]
+    if missing:
+        raise ctx.error(
+            f"{where}.sensors",
+            f"the full model has the performance sensors {config.sensor_names}; the ROM "
+            f"set's {missing} are not among them (give x_z and sensors to match)",
+        )
+    return FullModelSpec(kind=kind, setup=setup, config=config)
+
+
 # ---------------------------------------------------------------------------- entry points
 
 
@@ -812,6 +923,7 @@ def parse_problem(
     combine = _get_str(ctx, obj, "combine", "[objective]", "max", choices=("max", "sum"))
     options = _load_solver(ctx, data)
     run = _load_run(ctx, data, structure)
+    full_model = _load_full_model(ctx, data)
     try:
         problem = SynthesisProblem(
             plant=plant,
@@ -824,7 +936,14 @@ def parse_problem(
         )
     except (RequirementError, StructureError, PlantError) as exc:
         raise ctx.error("", str(exc)) from None
-    return ProblemFile(path=Path(file), problem=problem, run=run, description=description)
+    return ProblemFile(
+        path=Path(file),
+        problem=problem,
+        run=run,
+        description=description,
+        romset=ctx.romset_all,
+        full_model=full_model,
+    )
 
 
 def load_problem_file(path: str | Path) -> ProblemFile:
