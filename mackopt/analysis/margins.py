@@ -30,6 +30,8 @@ import control
 import numpy as np
 import scipy.linalg as sla
 
+from ..synthesis.verify import stable_poles
+
 __all__ = [
     "MarginError",
     "loop_transfer",
@@ -236,7 +238,7 @@ def loop_margins(G, K, omega: np.ndarray | None = None) -> dict:
         om = np.asarray(omega, dtype=float)
         band = (float(np.min(om)), float(np.max(om)))
     poles = _closed_loop_poles(G, K)
-    stable = bool(np.all(poles.real < 0))
+    stable = stable_poles(poles)[0]
 
     w_pc, l_pc = _phase_crossovers(L, band)
     with np.errstate(divide="ignore"):

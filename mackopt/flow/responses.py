@@ -19,10 +19,11 @@ __all__ = ["frequency_response", "eigenvalues_near"]
 
 def frequency_response(
     A: sp.spmatrix, B: np.ndarray, C: sp.spmatrix | np.ndarray, omegas: np.ndarray,
-    ordering: str = "NATURAL",
+    ordering: str = "NATURAL", solver: str | None = None,
 ) -> np.ndarray:  # fmt: skip
     """``T[k] = C (i omega_k I - A)^{-1} B``, shape (len(omegas), n_out, n_in); one complex
-    sparse LU per frequency (column ordering ``ordering``)."""
+    sparse LU per frequency (:func:`~mackopt.flow.linsolve.lu_factor`: back end ``solver``,
+    SuperLU column ordering ``ordering``; the memory is checked before each)."""
     n = A.shape[0]
     B = np.asarray(B, dtype=complex).reshape(n, -1)
     om = np.atleast_1d(np.asarray(omegas, dtype=float))
@@ -31,12 +32,14 @@ def frequency_response(
     eye = sp.identity(n, format="csc", dtype=complex)
     out = []
     for w in om:
-        lu = lu_factor((1j * w * eye - A).tocsc(), ordering)
+        lu = lu_factor((1j * w * eye - A).tocsc(), ordering, solver=solver)
         out.append(np.asarray(C @ lu.solve(B)))
     return np.array(out)
 
 
-def eigenvalues_near(A: sp.spmatrix, shifts, k: int = 6, ordering: str = "NATURAL") -> np.ndarray:
+def eigenvalues_near(
+    A: sp.spmatrix, shifts, k: int = 6, ordering: str = "NATURAL", solver: str | None = None
+) -> np.ndarray:
     """The ``k`` eigenvalues of A nearest each shift (shift-invert Arnoldi, ARPACK, with one
     complex LU per shift); all of them concatenated, unique to 1e-8."""
     n = A.shape[0]
@@ -45,7 +48,7 @@ def eigenvalues_near(A: sp.spmatrix, shifts, k: int = 6, ordering: str = "NATURA
     eye = sp.identity(n, format="csc", dtype=complex)
     vals = []
     for s in np.atleast_1d(np.asarray(shifts, dtype=complex)):
-        lu = lu_factor((A - s * eye).tocsc(), ordering)
+        lu = lu_factor((A - s * eye).tocsc(), ordering, solver=solver)
         op = spl.LinearOperator((n, n), matvec=lu.solve, dtype=complex)
         mu = spl.eigs(op, k=k, which="LM", return_eigenvectors=False, tol=1e-10)
         vals.append(s + 1.0 / mu)

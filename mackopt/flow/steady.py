@@ -10,26 +10,28 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse.linalg as spl
 from scipy.interpolate import CubicSpline
 
 from .gas import FlowError
+from .linsolve import ORDERINGS, factor_nnz
+from .linsolve import lu_factor as _lu_factor
 from .ns2d import NSOperator
 
 __all__ = ["NewtonConfig", "NewtonStep", "BaseFlow", "solve_base_flow", "lu_factor", "ORDERINGS"]
 
-ORDERINGS = ("NATURAL", "COLAMD", "MMD_AT_PLUS_A", "MMD_ATA")
 
-
-def lu_factor(A, ordering: str = "NATURAL"):
-    """``scipy.sparse.linalg.splu`` of A (CSC) with the column ordering ``ordering``.
-
-    NATURAL keeps the unknowns' order (grid points along y fastest, i.e. a banded matrix of
-    half-bandwidth about 8 ny): measured fastest and sparsest on this Jacobian
-    (``docs/flow-ns.md``)."""
-    if ordering not in ORDERINGS:
-        raise FlowError(f"unknown ordering {ordering!r}; choose from {ORDERINGS}")
-    return spl.splu(A.tocsc(), permc_spec=ordering)
+def lu_factor(
+    A, ordering: str = "NATURAL", solver: str | None = None, max_gib: float | None = None,
+    precision: str = "auto",
+):  # fmt: skip
+    """Sparse LU of A with a memory check first: MKL PARDISO when the optional ``pypardiso``
+    is installed (``solver="auto"``, the default, or ``MACKOPT_LU``), else
+    ``scipy.sparse.linalg.splu`` with the column ordering ``ordering`` (NATURAL: grid points
+    along y fastest, a banded matrix of half-bandwidth about 8 ny, measured fastest and
+    sparsest of SuperLU's orderings on this Jacobian). ``precision``: PARDISO's factor in
+    double, single (with refinement) or ``"auto"`` (double when it fits). See
+    :mod:`mackopt.flow.linsolve` and ``docs/flow-ns.md``."""
+    return _lu_factor(A, ordering, solver=solver, max_gib=max_gib, precision=precision)
 
 
 @dataclass(frozen=True)
@@ -149,6 +151,7 @@ def solve_base_flow(
             and rmax <= cfg.reuse_ratio * history[-1].res_max
         )  # fmt: skip
         if not reuse:
+            lu = None  # release the old factors before the memory check of the new ones
             J = op.jacobian(z)
             t1 = time.perf_counter()
             try:
@@ -160,7 +163,7 @@ def solve_base_flow(
         dz = lu.solve(-r)
         step = NewtonStep(
             it, rmax, float(np.linalg.norm(r)), float(np.max(np.abs(dz))), t1 - t0, t2 - t1,
-            0 if reuse else int(lu.L.nnz + lu.U.nnz),
+            0 if reuse else factor_nnz(lu),
         )  # fmt: skip
         history.append(step)
         if progress is not None:
