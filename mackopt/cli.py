@@ -10,6 +10,11 @@ Commands:
 * ``mackopt compare A.json B.json ...``: results of ``run`` side by side.
 * ``mackopt gl data|romset|evaluate``: the Ginzburg-Landau benchmark: DATA.npz, identified
   ROM set, evaluation of a controller on the full model (``docs/ginzburg-landau.md``).
+* ``mackopt ident DATA.npz``: ROM set from impulse responses (``docs/identification.md``).
+* ``mackopt lst``, ``mackopt lst-map``: local stability of the similarity boundary layer
+  (``docs/flow-lst.md``).
+* ``mackopt flow base|responses``: base flow and frequency-response sweep of the linearized
+  Navier-Stokes model (``docs/flow-ns.md``).
 
 Each command is a ``_add_<name>(subparsers)`` function that registers its parser and sets
 ``handler`` (called with the parsed namespace; ``args.solver_factory`` carries the test
@@ -449,7 +454,7 @@ def _gl(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------------- parser
 
-from .flow.cli import add_lst, add_lst_map  # noqa: E402  (flow's parsers live with flow)
+from .flow.cli import add_flow, add_lst, add_lst_map  # noqa: E402  (flow's parsers live with flow)
 from .ident.cli import add_ident  # noqa: E402  (ident's parser lives with ident)
 
 COMMANDS: tuple[Callable[[Any], None], ...] = (
@@ -459,6 +464,7 @@ COMMANDS: tuple[Callable[[Any], None], ...] = (
     add_ident,
     add_lst,
     add_lst_map,
+    add_flow,
     _add_gl,
 )
 """Parser registration functions, one per subcommand (``mackopt COMMAND --help``)."""

@@ -1,6 +1,8 @@
-"""``mackopt lst`` and ``mackopt lst-map``: local stability from the command line.
+"""``mackopt lst`` and ``mackopt lst-map``: local stability from the command line;
+``mackopt flow base|responses``: the linearized-NS model (base flow, frequency sweep).
 
-Registered in :data:`mackopt.cli.COMMANDS` by :func:`add_lst` and :func:`add_lst_map`.
+Registered in :data:`mackopt.cli.COMMANDS` by :func:`add_lst`, :func:`add_lst_map` and
+:func:`add_flow`.
 Exit status: 0 success, 1 no mode found, 2 invalid input (:class:`FlowError`).
 """
 
@@ -13,7 +15,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_lst", "add_lst_map"]
+import numpy as np
+
+__all__ = ["add_lst", "add_lst_map", "add_flow"]
 
 PROG = "mackopt"
 
@@ -280,3 +284,193 @@ def _lst_map(args: argparse.Namespace) -> int:
         print(f"{PROG}: no Mack mode tracked", file=sys.stderr)
         return 1
     return 0
+
+
+# ---------------------------------------------------------------------------- flow
+
+
+def _omega_list(text: str) -> list[float]:
+    try:
+        return [float(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--omegas expects comma-separated numbers, got {text!r}"
+        ) from None
+
+
+def add_flow(sub: Any) -> None:
+    p = sub.add_parser(
+        "flow",
+        help="linearized Navier-Stokes model: Newton base flow, frequency-response sweep",
+        description=(
+            "base: Newton base flow on the mesh profile (residual history on stderr), "
+            "DIR/base.npz, base.json (wall temperature and delta* vs similarity) and "
+            "base_flow.png. responses: T(i omega) of every input (w = B_w, u = B_u) to every "
+            "sensor (y_ff, y_fb, z1..z6, --probes wall probes) from DIR/base.npz (computed "
+            "when missing), one file per frequency in DIR/responses/freq (resumable), "
+            "assembled into DIR/responses/responses.npz. omega in U_inf/delta0* (= F)."
+        ),
+    )
+    p.add_argument("action", choices=("base", "responses"), help="what to compute")
+    p.add_argument("--case", choices=("paper",), default="paper", help="flow case")
+    p.add_argument("--profile", choices=("coarse", "default", "paper"), default="coarse",
+                   help="mesh profile (default coarse)")  # fmt: skip
+    om = p.add_mutually_exclusive_group()
+    om.add_argument("--omegas", type=_omega_list, metavar="F1,F2,...",
+                    help="frequencies omega = F (comma-separated)")  # fmt: skip
+    om.add_argument("--f-range", nargs=3, metavar=("LO", "HI", "N"),
+                    help="N equispaced frequencies in [LO, HI] (default 0.05 0.35 31)")  # fmt: skip
+    p.add_argument("--probes", type=int, default=0,
+                   help="extra equispaced wall-pressure probes along x (default 0)")  # fmt: skip
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--out", type=Path, help="output directory (default results/flow-CASE-PROFILE)")
+    p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    p.set_defaults(handler=_flow)
+
+
+def _f_range(v: list[str]) -> list[float]:
+    from .gas import FlowError
+
+    try:
+        lo, hi, n = float(v[0]), float(v[1]), int(v[2])
+    except ValueError:
+        raise FlowError(f"--f-range expects LO HI N (N an integer), got {' '.join(v)}") from None
+    if not (0 < lo and (lo < hi or (n == 1 and lo == hi)) and n >= 1):
+        raise FlowError(f"--f-range needs 0 < LO < HI and N >= 1, got {' '.join(v)}")
+    return list(np.linspace(lo, hi, n))
+
+
+def _flow(args: argparse.Namespace) -> int:
+    from .gas import FlowError
+
+    if args.jobs < 1:
+        raise FlowError(f"--jobs must be >= 1, got {args.jobs}")
+    if args.probes < 0:
+        raise FlowError(f"--probes must be >= 0, got {args.probes}")
+    omegas = None
+    if args.action == "responses":
+        omegas = args.omegas if args.omegas is not None else _f_range(
+            args.f_range if args.f_range is not None else ["0.05", "0.35", "31"]
+        )  # fmt: skip
+        if not omegas or any(not (w > 0 and np.isfinite(w)) for w in omegas):
+            raise FlowError(f"frequencies omega must be positive, got {omegas}")
+    out = args.out if args.out is not None else Path("results") / f"flow-{args.case}-{args.profile}"
+    log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    op, z, summary = _base_flow(args, out, log)
+    if args.action == "base":
+        doc = summary
+    else:
+        from .sweep import build_model, run_sweep
+
+        t0 = time.perf_counter()
+        model = build_model(op, z, args.probes)
+        log(f"model: n = {model.A.shape[0]}, A nnz = {model.A.nnz}, built in "
+            f"{time.perf_counter() - t0:.1f} s")  # fmt: skip
+        info = run_sweep(model, omegas, out / "responses", jobs=args.jobs, log=log)
+        doc = {"base": summary, "sweep": info, "outputs": model.outputs, "inputs": model.inputs}
+    if args.json:
+        json.dump(doc, sys.stdout, default=float)
+        sys.stdout.write("\n")
+    elif args.action == "base":
+        print(f"base flow ({args.case}, {args.profile}): max|N| = {summary['residual_max']:.2e} "
+              f"after {summary['newton_steps']} steps; T_w/T_inf {summary['Tw_range'][0]:.4f}.."
+              f"{summary['Tw_range'][1]:.4f} (similarity {summary['Tw_similarity']:.4f}), "
+              f"delta* error {summary['delta_star_err_max']:+.2%} (max |.|, x >= 300); "
+              f"files in {out}/")  # fmt: skip
+    else:
+        print(f"responses ({args.case}, {args.profile}): {len(omegas)} frequencies, "
+              f"{len(info['computed'])} computed, {len(info['skipped'])} reused, "
+              f"{info['time_s']:.1f} s; {info['path']}")  # fmt: skip
+    return 0
+
+
+def _base_flow(args: argparse.Namespace, out: Path, log):
+    """The base flow of DIR/base.npz (checked against --case/--profile) or a new one
+    (``base`` always recomputes); returns (operator, z, summary dict)."""
+    from .gas import FlowError
+    from .mesh import Mesh, mesh_profile
+    from .ns2d import NSOperator
+
+    path = out / "base.npz"
+    if args.action == "responses" and path.exists():
+        with np.load(path) as d:
+            prof, case = str(d["profile"]), str(d["case"])
+            if prof != args.profile or case != args.case:
+                raise FlowError(
+                    f"{path} is a base flow of case {case!r}, profile {prof!r}, not "
+                    f"{args.case!r}/{args.profile!r}: use another --out or run 'flow base'"
+                )
+            z = np.array(d["z"])
+        op = NSOperator(Mesh.build(mesh_profile(args.profile)))
+        if z.shape != (op.n,):
+            raise FlowError(f"{path} has {z.size} unknowns, the {args.profile} mesh {op.n}")
+        log(f"base flow read from {path}")
+        summary = (
+            json.loads((out / "base.json").read_text()) if (out / "base.json").exists() else {}
+        )
+        return op, z, summary
+    from .steady import NewtonConfig, solve_base_flow
+
+    t0 = time.perf_counter()
+    op = NSOperator(Mesh.build(mesh_profile(args.profile)))
+    log(f"Newton base flow, case {args.case}, profile {args.profile}: {op.nx} x {op.ny} "
+        f"points, n = {op.n}")  # fmt: skip
+
+    def progress(s):
+        log(f"  it {s.iteration}: max|N| = {s.res_max:.3e}, |N|_2 = {s.res_l2:.3e}, step "
+            f"{s.step_max:.2e}, jacobian {s.t_jacobian:.1f} s, LU {s.t_lu:.1f} s")  # fmt: skip
+
+    bf = solve_base_flow(op, NewtonConfig(reuse_ratio=0.3), progress=progress)
+    log(f"  converged: max|N| = {bf.residual_max:.3e} ({time.perf_counter() - t0:.1f} s)")
+    x = op.mesh.x
+    tw = bf.wall_temperature()
+    ds = bf.displacement_thickness()
+    ds_sim = op.base.delta_star * np.asarray(op.scales.lstar(x))
+    out.mkdir(parents=True, exist_ok=True)
+    hist = np.array([[h.iteration, h.res_max, h.res_l2, h.step_max, h.t_jacobian, h.t_lu]
+                     for h in bf.history])  # fmt: skip
+    np.savez(
+        path, z=bf.z, Q=bf.Q, x=x, y=op.mesh.y, Tw=tw, delta_star=ds,
+        delta_star_similarity=ds_sim, Tw_similarity=op.base.Tw_Te, history=hist,
+        profile=args.profile, case=args.case,
+    )  # fmt: skip
+    sel = (x >= 300.0) & (x <= op.mesh.config.x_useful)
+    err = ds[sel] / ds_sim[sel] - 1.0
+    summary = {
+        "case": args.case, "profile": args.profile, "n": op.n, "shape": [op.nx, op.ny],
+        "residual_max": bf.residual_max, "newton_steps": len(bf.history) - 1,
+        "history_max_residual": [h.res_max for h in bf.history],
+        "Tw_similarity": op.base.Tw_Te, "Tw_range": [float(tw[sel].min()), float(tw[sel].max())],
+        "Tw_err_max": float(np.abs(tw[sel] / op.base.Tw_Te - 1.0).max()),
+        "delta_star_err_max": float(err[np.argmax(np.abs(err))]),
+        "delta_star_err_mean": float(err.mean()),
+        "time_s": time.perf_counter() - t0, "files": ["base.npz", "base.json", "base_flow.png"],
+    }  # fmt: skip
+    (out / "base.json").write_text(json.dumps(summary, indent=1))
+    _plot_base(op, bf, ds, ds_sim, out / "base_flow.png")
+    return op, bf.z, summary
+
+
+def _plot_base(op, bf, ds, ds_sim, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x, y = op.mesh.x, op.mesh.y
+    pr = bf.primitives()
+    ymax = min(float(y[-1]), 3.0 * float(ds_sim.max()))
+    jy = int(np.searchsorted(y, ymax)) + 1
+    fig, ax = plt.subplots(3, 1, figsize=(9, 8), constrained_layout=True)
+    for a, key, lab in ((ax[0], "u", "u/U_inf"), (ax[1], "T", "T/T_inf")):
+        c = a.contourf(x, y[:jy], np.real(pr[key][:, :jy]).T, levels=30, cmap="viridis")
+        fig.colorbar(c, ax=a, label=lab)
+        a.set_ylabel("y [delta0*]")
+        a.set_title(f"base flow {lab} ({op.mesh.config.name})")
+    ax[2].plot(x, ds, label="Newton base flow")
+    ax[2].plot(x, ds_sim, "--", label="similarity")
+    ax[2].set_xlabel("x [delta0*]")
+    ax[2].set_ylabel("delta* [delta0*]")
+    ax[2].legend()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,139 @@
+"""Sparse LU back ends (mackopt.flow.linsolve): PARDISO agrees with SuperLU, the memory
+check raises before a factorization that would not fit, SuperLU is the fallback."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spl
+
+from mackopt.flow import linsolve
+from mackopt.flow.gas import FlowError
+from mackopt.flow.linsolve import available_memory, factor_nnz, lu_factor, splu_estimate
+from mackopt.flow.mesh import Mesh, MeshConfig
+from mackopt.flow.ns2d import NSOperator
+from mackopt.flow.responses import frequency_response
+
+SMALL = MeshConfig(
+    "small", nx=24, nx_sponge=3, ny=14, dy_wall=0.1, length=210.0, sponge_length=40.0,
+    height=20.0, y_sponge=15.0,
+)  # fmt: skip
+
+needs_pardiso = pytest.mark.skipif(
+    not linsolve.pardiso_available(), reason="optional PARDISO back end (pypardiso) missing"
+)
+
+
+@pytest.fixture(scope="module")
+def jac():
+    op = NSOperator(Mesh.build(SMALL))
+    return op.jacobian(op.initial_guess()).tocsc()
+
+
+def _matrices(J):
+    n = J.shape[0]
+    return {"real": J, "complex": (1j * 0.237 * sp.identity(n, format="csc") - J).tocsc()}
+
+
+@needs_pardiso
+@pytest.mark.parametrize("kind", ["real", "complex"])
+def test_pardiso_agrees_with_splu(jac, kind):
+    A = _matrices(jac)[kind]
+    n = A.shape[0]
+    rng = np.random.default_rng(3)
+    B = rng.standard_normal((n, 3)) + 1j * rng.standard_normal((n, 3))
+    ref = spl.splu(A, permc_spec="NATURAL")
+    lu = lu_factor(A, solver="pardiso")
+    assert isinstance(lu, linsolve.PardisoLU) and factor_nnz(lu) > A.nnz
+    for trans in ("N", "T", "H"):
+        x_ref = ref.solve(B if kind == "complex" else B.real, trans=trans)
+        x = lu.solve(B if kind == "complex" else B.real, trans=trans)
+        assert np.linalg.norm(x - x_ref) <= 1e-10 * np.linalg.norm(x_ref), trans
+        x1 = lu.solve(B[:, 0], trans=trans)  # one right-hand side, complex into a real LU
+        x1_ref = ref.solve(B[:, 0], trans=trans) if kind == "complex" else (
+            ref.solve(B[:, 0].real, trans=trans) + 1j * ref.solve(B[:, 0].imag, trans=trans)
+        )  # fmt: skip
+        assert x1.shape == (n,)
+        assert np.linalg.norm(x1 - x1_ref) <= 1e-10 * np.linalg.norm(x1_ref), trans
+
+
+@needs_pardiso
+def test_frequency_response_same_with_both_back_ends(jac):
+    n = jac.shape[0]
+    rng = np.random.default_rng(4)
+    B = rng.standard_normal((n, 2))
+    C = sp.random(3, n, density=0.01, random_state=5, format="csr")
+    t_p = frequency_response(jac, B, C, [0.1, 0.237], solver="pardiso")
+    t_s = frequency_response(jac, B, C, [0.1, 0.237], solver="splu")
+    assert np.abs(t_p - t_s).max() <= 1e-10 * np.abs(t_s).max()
+
+
+@pytest.mark.parametrize("solver", ["splu", "pardiso"])
+def test_memory_check_raises_before_factorizing(jac, solver, monkeypatch):
+    if solver == "pardiso" and not linsolve.pardiso_available():
+        pytest.skip("optional PARDISO back end missing")
+    A = _matrices(jac)["complex"]
+    called = []
+    monkeypatch.setattr(linsolve.spl, "splu", lambda *a, **k: called.append(1))
+    with pytest.raises(FlowError, match=r"estimated .* GiB, more than max_gib = 1e-06 GiB"):
+        lu_factor(A, solver=solver, max_gib=1e-6)
+    monkeypatch.setenv("MACKOPT_LU_MAX_GIB", "1e-6")
+    with pytest.raises(FlowError, match="MACKOPT_LU_MAX_GIB"):
+        lu_factor(A, solver=solver)
+    assert not called
+
+
+def test_splu_estimate_is_the_band_and_close_to_the_fill(jac):
+    entries, peak = splu_estimate(jac)
+    lu = spl.splu(jac, permc_spec="NATURAL")
+    assert 0.5 < (lu.L.nnz + lu.U.nnz) / entries < 1.2
+    assert peak == pytest.approx(28.0 * entries)
+    assert available_memory() > 2**27
+
+
+def test_fallback_to_splu_without_pypardiso(jac, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pypardiso", None)  # import fails
+    monkeypatch.setattr(linsolve, "_MKL", None)
+    assert not linsolve.pardiso_available()
+    lu = lu_factor(jac)  # auto
+    assert isinstance(lu, spl.SuperLU)
+    with pytest.raises(FlowError, match="not available"):
+        lu_factor(jac, solver="pardiso")
+    monkeypatch.setenv("MACKOPT_LU", "splu")
+    assert isinstance(lu_factor(jac), spl.SuperLU)
+    with pytest.raises(FlowError, match="unknown LU solver"):
+        lu_factor(jac, solver="mumps")
+
+
+@needs_pardiso
+@pytest.mark.parametrize("kind", ["real", "complex"])
+def test_single_precision_factor_is_refined_and_chosen_when_double_does_not_fit(jac, kind):
+    A = _matrices(jac)[kind]
+    n = A.shape[0]
+    b = np.random.default_rng(6).standard_normal(n) * (1 + 1j if kind == "complex" else 1)
+    x_ref = spl.splu(A, permc_spec="NATURAL").solve(b)
+    double = lu_factor(A, solver="pardiso", precision="double")
+    limit = 0.8 * double.peak_bytes / 2**30
+    double.free()
+    lu = lu_factor(A, solver="pardiso", max_gib=limit, precision="auto")
+    assert lu.single and lu.peak_bytes < 0.8 * double.peak_bytes
+    for trans in ("N", "H"):
+        xr = spl.splu(A, permc_spec="NATURAL").solve(b, trans=trans)
+        x = lu.solve(b, trans=trans)
+        assert np.linalg.norm(x - xr) <= 1e-10 * np.linalg.norm(xr)
+    assert np.linalg.norm(lu.solve(b) - x_ref) <= 1e-10 * np.linalg.norm(x_ref)
+    with pytest.raises(FlowError, match="estimated"):
+        lu_factor(A, solver="pardiso", max_gib=1e-6)
+
+
+@needs_pardiso
+def test_gmres_takes_over_when_refinement_is_not_allowed(jac):
+    A = _matrices(jac)["complex"]
+    b = np.random.default_rng(7).standard_normal((A.shape[0], 2)) + 0j
+    lu = linsolve.PardisoLU(A, single=True, max_refine=0)
+    x = lu.solve(b)
+    assert lu.last_steps > 0 and lu.last_residual <= 1e-12
+    assert np.linalg.norm(A @ x - b) <= 1e-12 * np.linalg.norm(b)
