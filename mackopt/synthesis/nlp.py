@@ -708,8 +708,7 @@ class SynthesisSolver:
         self._variants: dict = {}
         self._ipopt_opts = ipopt
         self._solvers: dict = {}
-        self._watch: dict = {}
-        self.solver = self._get_solver(False, cold=True, full=False)
+        self.solver = self._get_solver(False, cold=True, full=False)[0]
         self._tau = tau is not None
         self.build_time_s = time.perf_counter() - t0
         self.n_gram_unknowns = sum(gr.nv for _, gr in self._h2)
@@ -914,7 +913,7 @@ class SynthesisSolver:
         padding frequencies cost evaluations and make the constraints degenerate."""
         call = self._grid_call
         tracks = tracks and bool(self._tracks)
-        full = full or call is None or self.n_base == self.nslots
+        full = self._is_full(full)
         key = (tracks, full)
         if key in self._variants:
             return self._variants[key]
@@ -955,8 +954,8 @@ class SynthesisSolver:
         return full or self._grid_call is None or self.n_base == self.nslots
 
     def _get_solver(self, tracks: bool, cold: bool, full: bool = True):
-        """IPOPT for a variant of the NLP (see :meth:`_variant`); ``cold=False``: the
-        re-solve warm-started from a primal-dual point (adaptive rounds)."""
+        """(IPOPT, its divergence watch) for a variant of the NLP (see :meth:`_variant`);
+        ``cold=False``: the re-solve warm-started from a primal-dual point (adaptive rounds)."""
         tracks = tracks and bool(self._tracks)
         key = (tracks, cold, self._is_full(full))
         if key not in self._solvers:
@@ -982,16 +981,14 @@ class SynthesisSolver:
             nlp = self._variant(tracks, full)[0]
             cb = _Divergence(name + "_watch", nlp["x"].numel(), nlp["g"].numel(), nlp["p"].numel())
             opts["iteration_callback"] = cb
-            self._solvers[key] = ca.nlpsol(name, "ipopt", nlp, opts)
-            self._watch[key] = cb
+            self._solvers[key] = (ca.nlpsol(name, "ipopt", nlp, opts), cb)
         return self._solvers[key]
 
     def _call(self, tracks: bool, cold: bool, args: dict, full: bool = True) -> tuple[dict, dict]:
         """Run IPOPT on the full-size point ``args`` (x0, lbx, ... in the coordinates of the
         full NLP); the solution is returned in the same coordinates."""
-        solver = self._get_solver(tracks, cold, full)
+        solver, watch = self._get_solver(tracks, cold, full)
         _nlp, kx, kg = self._variant(tracks, full)
-        watch = self._watch[(tracks and bool(self._tracks), cold, self._is_full(full))]
         sel = slice(None) if kg is None else kg
         watch.reset(np.asarray(args["lbg"], float)[sel], np.asarray(args["ubg"], float)[sel])
         if kx is not None:
