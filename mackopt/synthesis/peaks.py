@@ -91,19 +91,31 @@ class ModalResponse:
 def response_on(sys: control.StateSpace, omega: np.ndarray) -> np.ndarray:
     """sigma_max of ``sys(jw)`` for each ``w`` in ``omega`` (modal evaluation, O(n) per w;
     a Hessenberg solve where the eigenvectors are ill-conditioned)."""
+    return _response_evaluator(sys)(omega)
+
+
+def _response_evaluator(sys: control.StateSpace):
+    """``omega -> sigma_max(sys(j omega))`` with the modal form computed once."""
     A, B, C, D = ss_matrices(sys)
-    omega = np.asarray(omega, float)
     if A.size == 0:
-        return np.full(omega.size, np.linalg.norm(D, 2))
+        return lambda omega: np.full(np.asarray(omega).size, np.linalg.norm(D, 2))
     lam, V = np.linalg.eig(A)
-    if np.linalg.cond(V) < 1e8:
+    modal = np.linalg.cond(V) < 1e8
+    if modal:
         CV, VB = C @ V, np.linalg.solve(V, B)
-        G = D[None] + np.einsum("km,im,mj->kij", 1.0 / (1j * omega[:, None] - lam[None, :]), CV, VB)
-    else:
-        G = np.asarray(sys(1j * omega)).reshape(D.shape[0], D.shape[1], -1).transpose(2, 0, 1)
-    if min(D.shape) == 1:
-        return np.sqrt(np.sum(np.abs(G) ** 2, axis=(1, 2)))
-    return np.linalg.norm(G, ord=2, axis=(1, 2))
+
+    def sigma(omega) -> np.ndarray:
+        omega = np.asarray(omega, float).ravel()
+        if modal:
+            R = 1.0 / (1j * omega[:, None] - lam[None, :])
+            G = D[None] + np.einsum("km,im,mj->kij", R, CV, VB)
+        else:
+            G = np.asarray(sys(1j * omega)).reshape(D.shape[0], D.shape[1], -1).transpose(2, 0, 1)
+        if min(D.shape) == 1:
+            return np.sqrt(np.sum(np.abs(G) ** 2, axis=(1, 2)))
+        return np.linalg.norm(G, ord=2, axis=(1, 2))
+
+    return sigma
 
 
 def local_peaks(
@@ -131,7 +143,8 @@ def local_peaks(
             extra.append(np.abs(lam.imag + d * lam.real))
     w = np.unique(np.concatenate([[0.0], omega, *extra]))
     w = w[w >= 0]
-    g = response_on(sys, w)
+    sigma = _response_evaluator(sys)
+    g = sigma(w)
     cand = []
     for k in range(w.size):
         left = g[k - 1] if k > 0 else -np.inf
@@ -148,7 +161,7 @@ def local_peaks(
             peaks.append((float(w[k]), float(g[k])))
             continue
         r = so.minimize_scalar(
-            lambda x: -response_on(sys, np.array([x]))[0],
+            lambda x: -sigma(np.array([x]))[0],
             bounds=(a, b),
             method="bounded",
             options={"xatol": 1e-10 * max(b, 1e-300)},
