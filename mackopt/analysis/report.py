@@ -32,11 +32,10 @@ from typing import Any
 
 import control
 import numpy as np
-import scipy.linalg as sla
 
 from ..synthesis.multistart import controller_from_record, problem_fingerprint, write_json_atomic
 from ..synthesis.plant import LFTPlant, ss_matrices
-from ..synthesis.verify import _jsonable, stable_poles, structural_minimal, verify
+from ..synthesis.verify import _jsonable, h2_norms_per_output, structural_minimal, verify
 from .closedloop import (
     controller_response,
     evaluate_controller,
@@ -70,19 +69,6 @@ class ReportError(ValueError):
 
 
 # ---------------------------------------------------------------------------- helpers
-def _clean(obj: Any) -> Any:
-    """JSON-able copy: arrays to lists, inf to "inf", NaN to None (verify's convention)."""
-    if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, complex):
-        return [_clean(obj.real), _clean(obj.imag)]
-    return _jsonable(obj)
-
-
 def _num(v: Any) -> float:
     """A number of a result file (``"inf"`` strings and None included) as a float."""
     if v is None:
@@ -113,7 +99,7 @@ def _scalars(m: dict | None) -> dict[str, float]:
 
 
 def _margins_json(m: dict | None) -> dict | None:
-    return None if m is None else _clean(m)
+    return None if m is None else _jsonable(m)
 
 
 # ---------------------------------------------------------------------------- models
@@ -205,19 +191,6 @@ def sensor_positions(romset: Any) -> tuple[dict[str, float] | None, str]:
     return dict(zip(romset.sensors, (float(v) for v in xs), strict=True)), unit
 
 
-def _h2_rows(sys: control.StateSpace) -> np.ndarray:
-    """H2 norm of each output of a stable, strictly proper system (one Lyapunov solve)."""
-    A, B, C, D = ss_matrices(sys)
-    if np.any(D != 0):
-        return np.full(C.shape[0], np.inf)
-    if A.size == 0:
-        return np.zeros(C.shape[0])
-    if not stable_poles(np.linalg.eigvals(A))[0]:
-        return np.full(C.shape[0], np.inf)
-    P = sla.solve_continuous_lyapunov(A, -B @ B.T)
-    return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", C, P, C), 0.0))
-
-
 def h2_profile(
     full: FullModel, controllers: dict[str, control.StateSpace], x: Sequence[float]
 ) -> dict[str, list[float]]:
@@ -227,7 +200,9 @@ def h2_profile(
     zero = control.ss([], [], [], np.zeros((plant.nu, plant.ny)))
     out = {"x": [float(v) for v in x]}
     for name, K in {"open": zero, **controllers}.items():
-        out[name] = _h2_rows(structural_minimal(plant.closed_loop_channel(K, "Zall"))).tolist()
+        out[name] = h2_norms_per_output(
+            structural_minimal(plant.closed_loop_channel(K, "Zall"))
+        ).tolist()
     return out
 
 
@@ -517,7 +492,7 @@ def write_report(
             "kind": fm.kind,
             "setup": fm.setup,
             "states": int(fm.system.nstates),
-            "config": _clean(dataclasses.asdict(fm.config)) if fm.config is not None else None,
+            "config": _jsonable(dataclasses.asdict(fm.config)) if fm.config is not None else None,
             "positions": fm.positions,
             "evaluation": ev.to_dict(),
         }
@@ -599,7 +574,7 @@ def write_report(
         plot_nyquist(G if G is not None else G_full, K, out / "nyquist.png", annotate=True)
         doc["figures"].append("nyquist.png")
     if rom_ev is not None:
-        _plot_h2(out / "h2.png", sensors, _clean(doc), positions, unit)
+        _plot_h2(out / "h2.png", sensors, _jsonable(doc), positions, unit)
         doc["figures"].append("h2.png")
     bode = {"K": K, **({"LQG": K_lqg} if K_lqg is not None else {})}
     _plot_bode(out / "controller_bode.png", om, bode)
@@ -607,7 +582,7 @@ def write_report(
     timings["figures_s"] = time.perf_counter() - t
     timings["report_s"] = time.perf_counter() - t0
 
-    doc = _clean(doc)
+    doc = _jsonable(doc)
     write_json_atomic(out / "result.json", doc)
     (out / "report.md").write_text(_report_md(doc, pf, structured, lqg_doc, sensors, unit))
     say(f"wrote {out / 'report.md'} and {out / 'result.json'}")
@@ -630,9 +605,9 @@ def _report_md(doc: dict, pf: Any, structured: dict, lqg_doc: dict | None, senso
         "## Summary (the paper's Table 2 row)",
         "",
     ]
-    rows = [_table2_row("structured", _clean(structured), sensors, setup)]
+    rows = [_table2_row("structured", _jsonable(structured), sensors, setup)]
     if lqg_doc is not None:
-        rows.append(_table2_row("LQG", _clean(lqg_doc), sensors, setup))
+        rows.append(_table2_row("LQG", _jsonable(lqg_doc), sensors, setup))
     lines += [_table2_md(rows, sensors), ""]
     lines += ["## Requirements (exact norms)", ""]
     lines += ["| requirement | kind | channel | role | value | bound / weight | satisfied |"]

@@ -23,7 +23,7 @@ from .plant import ss_matrices
 from .requirements import Requirement, SynthesisProblem
 from .weighting import weighted_channel_plant
 
-__all__ = ["Verification", "verify", "h2_norm", "hinf_norm", "stable_poles"]
+__all__ = ["Verification", "verify", "h2_norm", "h2_norms_per_output", "hinf_norm", "stable_poles"]
 
 #: poles with Re(s) >= -STABILITY_RTOL * (spectral radius) count as on the axis
 STABILITY_RTOL = 1e-9
@@ -53,18 +53,29 @@ def structural_minimal(sys: control.StateSpace) -> control.StateSpace:
     return control.ss(A[np.ix_(keep, keep)], B[keep, :], C[:, keep], D)
 
 
+def _h2_squares(sys: control.StateSpace) -> np.ndarray:
+    """Squared H2 norm of each output row, ``diag(C P C')`` with ``A P + P A' + B B' = 0``
+    (inf if unstable or with a non-zero feedthrough)."""
+    A, B, C, D = ss_matrices(sys)
+    if np.any(D != 0):
+        return np.full(C.shape[0], np.inf)
+    if A.size == 0:
+        return np.zeros(C.shape[0])
+    if not stable_poles(np.linalg.eigvals(A))[0]:
+        return np.full(C.shape[0], np.inf)
+    P = sla.solve_continuous_lyapunov(A, -B @ B.T)
+    return np.einsum("ij,jk,ik->i", C, P, C)
+
+
 def h2_norm(sys: control.StateSpace) -> float:
     """H2 norm of a stable continuous-time system by a Lyapunov solve (inf if unstable or
     with a non-zero feedthrough)."""
-    A, B, C, D = ss_matrices(sys)
-    if np.any(D != 0):
-        return float("inf")
-    if A.size == 0:
-        return 0.0
-    if not stable_poles(np.linalg.eigvals(A))[0]:
-        return float("inf")
-    P = sla.solve_continuous_lyapunov(A, -B @ B.T)
-    return float(np.sqrt(max(np.trace(C @ P @ C.T), 0.0)))
+    return float(np.sqrt(max(np.sum(_h2_squares(sys)), 0.0)))
+
+
+def h2_norms_per_output(sys: control.StateSpace) -> np.ndarray:
+    """H2 norm of each output of ``sys`` (one Lyapunov solve for all of them)."""
+    return np.sqrt(np.maximum(_h2_squares(sys), 0.0))
 
 
 def hinf_norm(sys: control.StateSpace) -> tuple[float, float]:
@@ -98,10 +109,15 @@ class Verification:
 
 
 def _jsonable(obj):
+    """JSON-able copy: arrays to lists, complex to [re, im], inf to "inf", NaN to None."""
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
     if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
+        return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_jsonable(v) for v in obj]
+    if isinstance(obj, complex):
+        return [_jsonable(obj.real), _jsonable(obj.imag)]
     if isinstance(obj, (np.floating, float)):
         v = float(obj)
         return v if np.isfinite(v) else (str(v) if not np.isnan(v) else None)
