@@ -9,18 +9,16 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
+from _meshes import box_mesh
 
 from mackopt.flow import linsolve
 from mackopt.flow.gas import FlowError
 from mackopt.flow.linsolve import available_memory, factor_nnz, lu_factor, splu_estimate
-from mackopt.flow.mesh import Mesh, MeshConfig
+from mackopt.flow.mesh import Mesh
 from mackopt.flow.ns2d import NSOperator
 from mackopt.flow.responses import frequency_response
 
-SMALL = MeshConfig(
-    "small", nx=24, nx_sponge=3, ny=14, dy_wall=0.1, length=210.0, sponge_length=40.0,
-    height=20.0, y_sponge=15.0,
-)  # fmt: skip
+SMALL = box_mesh("small", nx=24, ny=14)
 
 needs_pardiso = pytest.mark.skipif(
     not linsolve.pardiso_available(), reason="optional PARDISO back end (pypardiso) missing"

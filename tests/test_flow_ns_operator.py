@@ -7,15 +7,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _meshes import TINY
 
 from mackopt.flow.gas import FlowError
-from mackopt.flow.mesh import Mesh, MeshConfig, mesh_profile
+from mackopt.flow.mesh import Mesh, mesh_profile
 from mackopt.flow.ns2d import NSConfig, NSOperator, difference_matrix, fd_weights
-
-TINY = MeshConfig(
-    "tiny", nx=16, nx_sponge=3, ny=12, dy_wall=0.1, length=210.0, sponge_length=40.0,
-    height=20.0, y_sponge=15.0,
-)  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _meshes import box_mesh
 
 from mackopt.flow.gas import FlowError
-from mackopt.flow.mesh import Mesh, MeshConfig
+from mackopt.flow.mesh import Mesh
 from mackopt.flow.ns2d import NSOperator
 from mackopt.flow.resolvent import (
     PAPER_SUBDOMAIN,
@@ -22,10 +23,7 @@ from mackopt.flow.resolvent import (
 )
 
 # 24 x 12 interior (unknown) points: n = 1152
-TINY = MeshConfig(
-    "tiny24", nx=21, nx_sponge=3, ny=13, dy_wall=0.1, length=210.0, sponge_length=40.0,
-    height=20.0, y_sponge=15.0,
-)  # fmt: skip
+TINY = box_mesh("tiny24", nx=21, ny=13)
 SUB = SubDomain(0.0, 170.0, 0.0, 12.0)
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _meshes import TINY
 
 from mackopt.flow.forcing import (
     PAPER_BU,
@@ -20,14 +21,9 @@ from mackopt.flow.forcing import (
     wall_pressure_sensors,
 )
 from mackopt.flow.gas import PAPER_DELTA0, FlowError
-from mackopt.flow.mesh import Mesh, MeshConfig
+from mackopt.flow.mesh import Mesh
 from mackopt.flow.ns2d import NSOperator
 from mackopt.flow.responses import eigenvalues_near, frequency_response
-
-TINY = MeshConfig(
-    "tiny", nx=16, nx_sponge=3, ny=12, dy_wall=0.1, length=210.0, sponge_length=40.0,
-    height=20.0, y_sponge=15.0,
-)  # fmt: skip
 
 
 @pytest.fixture(scope="module")

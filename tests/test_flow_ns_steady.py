@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _meshes import TINY
 
 from mackopt.flow.gas import FlowError
-from mackopt.flow.mesh import Mesh, MeshConfig, mesh_profile
+from mackopt.flow.mesh import Mesh, mesh_profile
 from mackopt.flow.ns2d import NSOperator
 from mackopt.flow.steady import NewtonConfig, solve_base_flow
 
@@ -46,9 +47,7 @@ def test_wall_temperature_within_2_percent(coarse_base):
 
 
 def test_newton_failure_reports_history():
-    cfg = MeshConfig("tiny", nx=16, nx_sponge=3, ny=12, dy_wall=0.1, length=210.0,
-                     sponge_length=40.0, height=20.0, y_sponge=15.0)  # fmt: skip
-    op = NSOperator(Mesh.build(cfg))
+    op = NSOperator(Mesh.build(TINY))
     with pytest.raises(FlowError, match="history: 0: max"):
         solve_base_flow(op, NewtonConfig(max_iter=1))
     with pytest.raises(FlowError, match="unknowns"):

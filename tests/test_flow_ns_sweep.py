@@ -6,19 +6,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _meshes import TINY
 
 from mackopt.cli import main
 from mackopt.flow.forcing import GaussianForcing
 from mackopt.flow.gas import FlowError
-from mackopt.flow.mesh import Mesh, MeshConfig
+from mackopt.flow.mesh import Mesh
 from mackopt.flow.ns2d import NSOperator
 from mackopt.flow.responses import frequency_response
 from mackopt.flow.sweep import build_model, load_responses, run_sweep
 
-TINY = MeshConfig(
-    "tiny", nx=16, nx_sponge=3, ny=12, dy_wall=0.1, length=210.0, sponge_length=40.0,
-    height=20.0, y_sponge=15.0,
-)  # fmt: skip
 OMEGAS = [0.05, 0.237, 0.12]
 INPUTS = {"w": GaussianForcing(1.0, 60.0, 2.0, 15.0, 3.0),
           "u": GaussianForcing(1.0, 90.0, 1.0, 10.0, 1.0)}  # fmt: skip

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from _meshes import TINY
 
 from mackopt.flow.forcing import GaussianForcing, forcing_vector, wall_pressure_sensors
 from mackopt.flow.gas import FlowError
@@ -24,10 +25,6 @@ from mackopt.flow.timestep import (
 )
 from mackopt.ident.data import IdentData
 
-TINY = MeshConfig(
-    "tiny", nx=16, nx_sponge=3, ny=12, dy_wall=0.1, length=210.0, sponge_length=40.0,
-    height=20.0, y_sponge=15.0,
-)  # fmt: skip
 OM = np.array([0.1, 0.2, 0.3])
 
 
