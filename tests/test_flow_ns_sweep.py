@@ -46,6 +46,7 @@ def test_sweep_jobs_1_and_2_equal_frequency_response(model, tmp_path):
         assert np.abs(r["T"] - ref).max() <= 1e-12 * np.abs(ref).max()
         assert r["outputs"] == model.outputs and r["profile"] == "tiny" and r["case"] == "paper"
         assert np.allclose(r["probe_x"], model.probe_x)
+        assert dict(zip(r["sensor_names"], r["sensor_x"], strict=True)) == SENSORS
     assert np.array_equal(res[1]["T"], res[2]["T"])
 
 

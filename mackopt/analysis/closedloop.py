@@ -35,6 +35,11 @@ Frequency-response data: :func:`evaluate_frequency_response` forms ``T^c`` from 
 ``T_zw, T_zu, T_yw, T_yu`` on a frequency grid (layout ``(n_omega, n_out, n_in)`` of
 :func:`mackopt.flow.responses.frequency_response`) and the *local* H2 norm of each probe by
 quadrature (:func:`h2_from_frequency_response`). Frequencies are in rad per time unit.
+With ``stability=True`` it also decides closed-loop stability from the data: ``feedback``
+by the generalized Nyquist criterion on ``L = T_yu K`` (:mod:`mackopt.analysis.nyquist`,
+``det(I - L)``, the plant's unstable pole count given, the controller's from its
+eigenvalues); ``feedforward``: ``y`` is blind to ``u`` and the plant is stable, so the loop is
+stable iff ``K`` is.
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ from scipy.integrate import trapezoid
 
 from ..synthesis.plant import Channel, LFTPlant, PlantError, ss_matrices
 from ..synthesis.verify import _jsonable, h2_norm, hinf_norm, stable_poles, structural_minimal
+from .nyquist import NyquistResult, count_rhp_poles, loop_caveats, nyquist_winding
 
 __all__ = [
     "ClosedLoopError",
@@ -390,8 +396,11 @@ class FrequencyEvaluation:
 
     ``h2_open``/``h2_closed``: local H2 norms per performance sensor by quadrature
     (:func:`h2_from_frequency_response`); ``peak_S``/``peak_KS``: the largest singular value
-    on the grid (a lower bound of the H-infinity norm) and its frequency. Stability cannot be
-    read from frequency data on a grid: use :func:`evaluate_controller` on a model.
+    on the grid (a lower bound of the H-infinity norm) and its frequency. ``stability``
+    (only with ``stability=True``): the :class:`~mackopt.analysis.nyquist.NyquistResult` of
+    the feedback loop (None in feedforward); ``stable``: True/False, or None when the data
+    cannot decide (see ``stability.reasons``); ``controller_unstable``: the controller's
+    right-half-plane poles (None when K was given as a response array).
     """
 
     setup: str
@@ -407,6 +416,15 @@ class FrequencyEvaluation:
     peak_S_frequency: float
     peak_KS: float
     peak_KS_frequency: float
+    stable: bool | None = None
+    stability: NyquistResult | None = None
+    controller_unstable: int | None = None
+    messages: list[str] = field(default_factory=list)
+
+    @property
+    def meaningful(self) -> bool:
+        """Whether the closed-loop values mean anything: stability decided and True."""
+        return self.stable is True
 
 
 def _peak(om: np.ndarray, M: np.ndarray) -> tuple[float, float]:
@@ -423,14 +441,25 @@ def evaluate_frequency_response(
     Tyu,
     K,
     setup: str = "feedback",
+    *,
+    stability: bool = False,
+    plant_unstable: int = 0,
+    controller_unstable: int | None = None,
+    **nyquist_options,
 ) -> FrequencyEvaluation:
-    """Closed loop ``u = K y`` from frequency-response data (no model needed).
+    """Closed loop ``u = K y`` (positive feedback) from frequency-response data (no model).
 
     ``Tzw (n_omega, nz, nw)``, ``Tzu (n_omega, nz, nu)``, ``Tyw (n_omega, ny, nw)``,
     ``Tyu (n_omega, ny, nu)`` (ignored, may be None, in ``feedforward``); ``K``: a
     python-control system or its response ``(n_omega, nu, ny)``. ``feedback``:
     ``S = (I - Tyu K)^-1``, ``T^c = Tzw + Tzu K S Tyw``; ``feedforward``: ``S = I``,
-    ``T^c = Tzw + Tzu K Tyw``.
+    ``T^c = Tzw + Tzu K Tyw``. ``omegas`` in rad per time unit, ``>= 0``.
+
+    ``stability=True``: decide stability (module docstring); ``plant_unstable``: the plant's
+    right-half-plane poles; ``controller_unstable``: the controller's, needed only when ``K``
+    is a response array; ``nyquist_options`` go to
+    :func:`~mackopt.analysis.nyquist.nyquist_winding` (``max_phase_step``, ``end_gain``,
+    ``zero_tol``).
     """
     if setup not in _SETUPS:
         raise ClosedLoopError(f"setup must be 'feedback' or 'feedforward', got {setup!r}")
@@ -444,10 +473,19 @@ def evaluate_frequency_response(
         raise ClosedLoopError(
             f"inconsistent blocks: T_zw {Tzw.shape}, T_zu {Tzu.shape}, T_yw {Tyw.shape}"
         )
+    k_axis = 0
     if isinstance(K, np.ndarray) and K.ndim == 3:
         Kj = np.asarray(K, dtype=complex)
+        k_rhp = controller_unstable
+        if stability and k_rhp is None:
+            raise ClosedLoopError(
+                "stability from a controller response array needs controller_unstable (the "
+                "number of its right-half-plane poles)"
+            )
     else:
-        Kj = controller_response(_check_controller(K, ny, nu), om)
+        Ks = _check_controller(K, ny, nu)
+        Kj = controller_response(Ks, om)
+        k_rhp, k_axis, _ = count_rhp_poles(Ks)
     if Kj.shape != (om.size, nu, ny):
         raise ClosedLoopError(
             f"the controller response has shape {Kj.shape}, expected {(om.size, nu, ny)}"
@@ -468,6 +506,23 @@ def evaluate_frequency_response(
     h2c = h2_from_frequency_response(om, Tc)
     pS, fS = _peak(om, S)
     pK, fK = _peak(om, KS)
+    stable, nyq, msgs = None, None, []
+    if stability:
+        if setup == "feedback":
+            nyq = nyquist_winding(om, Tyu @ Kj, int(plant_unstable) + int(k_rhp), **nyquist_options)
+            loop_caveats(nyq, k_axis, int(plant_unstable))
+            stable = nyq.stable
+            msgs += [f"stability undetermined: {r}" for r in nyq.reasons]
+        else:
+            if int(plant_unstable):
+                raise ClosedLoopError("the feedforward set-up needs a stable plant")
+            stable = None if k_axis else (int(k_rhp) == 0)
+            msgs.append(
+                "feedforward: y is blind to u and the plant is stable, so the loop is stable "
+                "iff the controller is"
+            )
+        if stable is False:
+            msgs.append("closed loop UNSTABLE: the closed-loop responses are not meaningful")
     return FrequencyEvaluation(
         setup=setup,
         omegas=om,
@@ -482,4 +537,8 @@ def evaluate_frequency_response(
         peak_S_frequency=fS,
         peak_KS=pK,
         peak_KS_frequency=fK,
+        stable=stable,
+        stability=nyq,
+        controller_unstable=None if k_rhp is None else int(k_rhp),
+        messages=msgs,
     )

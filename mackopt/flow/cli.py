@@ -1,9 +1,13 @@
 """``mackopt lst`` and ``mackopt lst-map``: local stability from the command line;
-``mackopt flow base|responses``: the linearized-NS model (base flow, frequency sweep).
+``mackopt flow base|responses|resolvent|evaluate``: the linearized-NS model (base flow,
+frequency sweep, optimal resolvent gains, closed-loop evaluation of a controller on the
+sweep's responses, docs/flow-evaluate.md).
 
 Registered in :data:`mackopt.cli.COMMANDS` by :func:`add_lst`, :func:`add_lst_map` and
 :func:`add_flow`.
-Exit status: 0 success, 1 no mode found, 2 invalid input (:class:`FlowError`).
+Exit status: 0 success, 1 no mode found (``lst``) or an unstable loop (``flow evaluate``),
+2 invalid input (:class:`FlowError`), 3 stability undetermined (``flow evaluate``: the
+frequency data cannot decide, see the reasons printed).
 """
 
 from __future__ import annotations
@@ -301,17 +305,25 @@ def _omega_list(text: str) -> list[float]:
 def add_flow(sub: Any) -> None:
     p = sub.add_parser(
         "flow",
-        help="linearized Navier-Stokes model: Newton base flow, frequency-response sweep",
+        help="linearized Navier-Stokes model: base flow, frequency responses, resolvent gains, "
+        "closed-loop evaluation of a controller",
         description=(
             "base: Newton base flow on the mesh profile (residual history on stderr), "
             "DIR/base.npz, base.json (wall temperature and delta* vs similarity) and "
             "base_flow.png. responses: T(i omega) of every input (w = B_w, u = B_u) to every "
             "sensor (y_ff, y_fb, z1..z6, --probes wall probes) from DIR/base.npz (computed "
             "when missing), one file per frequency in DIR/responses/freq (resumable), "
-            "assembled into DIR/responses/responses.npz. omega in U_inf/delta0* (= F)."
+            "assembled into DIR/responses/responses.npz. resolvent: optimal resolvent gains "
+            "(Chu energy / momentum forcing, paper sub-domain) at the frequencies, "
+            "DIR/resolvent/resolvent.json and gain.png. evaluate: a controller (--controller, "
+            "u = K y positive feedback) closed on the responses (--responses, default "
+            "DIR/responses/responses.npz) by algebra: Nyquist stability, T^c at every probe, "
+            "local H2 and peak along x, N-factor saving, S, KS, PSDs of y and u; "
+            "DIR/evaluate/NAME-SETUP/evaluate.json and PNGs. omega in U_inf/delta0* (= F)."
         ),
     )
-    p.add_argument("action", choices=("base", "responses"), help="what to compute")
+    p.add_argument("action", choices=("base", "responses", "resolvent", "evaluate"),
+                   help="what to compute")  # fmt: skip
     p.add_argument("--case", choices=("paper",), default="paper", help="flow case")
     p.add_argument("--profile", choices=("coarse", "default", "paper"), default="coarse",
                    help="mesh profile (default coarse)")  # fmt: skip
@@ -323,6 +335,31 @@ def add_flow(sub: Any) -> None:
     p.add_argument("--probes", type=int, default=0,
                    help="extra equispaced wall-pressure probes along x (default 0)")  # fmt: skip
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--k", type=int, default=1,
+                   help="resolvent: number of leading gains per frequency (default 1)")  # fmt: skip
+    p.add_argument("--controller", type=Path, metavar="FILE",
+                   help="evaluate: result.json of `mackopt run`, summary.json or start record "
+                   "of a batch, or .npz with A, B, C, D (K maps y to u, u = K y)")  # fmt: skip
+    p.add_argument("--setup", choices=("feedback", "feedforward"), default="feedback",
+                   help="evaluate: y = y_fb (feedback, default) or y_ff (feedforward)")  # fmt: skip
+    p.add_argument(
+        "--responses",
+        type=Path,
+        metavar="PATH",
+        help="evaluate: responses file (default DIR/responses/responses.npz)",
+    )
+    p.add_argument("--noise-rms", type=float, default=0.0,
+                   help="evaluate: r.m.s. of the white sensor noise on y (default 0), "
+                   "band-limited to --noise-band")  # fmt: skip
+    p.add_argument(
+        "--noise-band",
+        type=float,
+        metavar="OMEGA",
+        help="evaluate: noise band |omega| <= OMEGA (default: last frequency)",
+    )
+    p.add_argument("--plant-unstable", type=int, default=0,
+                   help="evaluate: unstable poles of the flow model (default 0: globally "
+                   "stable)")  # fmt: skip
     p.add_argument("--out", type=Path, help="output directory (default results/flow-CASE-PROFILE)")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.set_defaults(handler=_flow)
@@ -347,18 +384,25 @@ def _flow(args: argparse.Namespace) -> int:
         raise FlowError(f"--jobs must be >= 1, got {args.jobs}")
     if args.probes < 0:
         raise FlowError(f"--probes must be >= 0, got {args.probes}")
+    out = args.out if args.out is not None else Path("results") / f"flow-{args.case}-{args.profile}"
+    log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    if args.action == "evaluate":
+        return _flow_evaluate(args, out, log)
     omegas = None
-    if args.action == "responses":
+    if args.action in ("responses", "resolvent"):
         omegas = args.omegas if args.omegas is not None else _f_range(
             args.f_range if args.f_range is not None else ["0.05", "0.35", "31"]
         )  # fmt: skip
         if not omegas or any(not (w > 0 and np.isfinite(w)) for w in omegas):
             raise FlowError(f"frequencies omega must be positive, got {omegas}")
-    out = args.out if args.out is not None else Path("results") / f"flow-{args.case}-{args.profile}"
-    log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    if args.action == "resolvent" and args.k < 1:
+        raise FlowError(f"--k must be >= 1, got {args.k}")
     op, z, summary = _base_flow(args, out, log)
     if args.action == "base":
         doc = summary
+    elif args.action == "resolvent":
+        doc = _flow_resolvent(args, op, z, omegas, out, log)
+        doc["base"] = summary
     else:
         from .sweep import build_model, run_sweep
 
@@ -371,6 +415,10 @@ def _flow(args: argparse.Namespace) -> int:
     if args.json:
         json.dump(doc, sys.stdout, default=float)
         sys.stdout.write("\n")
+    elif args.action == "resolvent":
+        g = ", ".join(f"{w:.4g}: {r[0]:.4g}" for w, r in zip(omegas, doc["gains"], strict=True))
+        print(f"resolvent ({args.case}, {args.profile}): sigma_1 at F = {g}; "
+              f"{doc['time_s']:.1f} s; files in {doc['out_dir']}/")  # fmt: skip
     elif args.action == "base":
         print(f"base flow ({args.case}, {args.profile}): max|N| = {summary['residual_max']:.2e} "
               f"after {summary['newton_steps']} steps; T_w/T_inf {summary['Tw_range'][0]:.4f}.."
@@ -392,7 +440,7 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
     from .ns2d import NSOperator
 
     path = out / "base.npz"
-    if args.action == "responses" and path.exists():
+    if args.action != "base" and path.exists():
         with np.load(path) as d:
             prof, case = str(d["profile"]), str(d["case"])
             if prof != args.profile or case != args.case:
@@ -474,3 +522,77 @@ def _plot_base(op, bf, ds, ds_sim, path: Path) -> None:
     ax[2].legend()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _flow_resolvent(args, op, z, omegas, out: Path, log) -> dict:
+    """``flow resolvent``: the ``--k`` leading gains at each frequency (one complex LU each),
+    progress on stderr, ``DIR/resolvent/resolvent.json`` and ``gain.png``."""
+    from .gas import FlowError
+    from .resolvent import PAPER_SUBDOMAIN, chu_norm, plot_gain_curve, resolvent_gain
+
+    t0 = time.perf_counter()
+    A = op.jacobian(z)
+    norm = chu_norm(op, op.full_state(z), PAPER_SUBDOMAIN)
+    m = norm.P.shape[1]
+    if not args.k < m - 1:
+        raise FlowError(f"--k {args.k} too large: the sub-domain has {m} forcing unknowns")
+    log(f"resolvent: n = {op.n}, {m} forcing unknowns, {len(omegas)} frequencies, k = {args.k} "
+        f"(Jacobian {time.perf_counter() - t0:.1f} s)")  # fmt: skip
+    rows = []
+    for i, w in enumerate(omegas):
+        r = resolvent_gain(A, norm, float(w), k=args.k)
+        rows.append(r)
+        log(f"  [{i + 1}/{len(omegas)}] F = {w:.6g}: sigma_1 = {r.gains[0]:.6g} (LU {r.t_lu:.1f} s,"
+            f" ARPACK {r.t_arpack:.1f} s, {r.n_apply} applications; elapsed "
+            f"{time.perf_counter() - t0:.1f} s)")  # fmt: skip
+    res_dir = out / "resolvent"
+    res_dir.mkdir(parents=True, exist_ok=True)
+    gains = np.array([r.gains for r in rows])
+    plot_gain_curve(omegas, gains, res_dir / "gain.png",
+                    title=f"optimal resolvent gain ({args.case}, {args.profile})")  # fmt: skip
+    sub = PAPER_SUBDOMAIN
+    doc = {
+        "case": args.case, "profile": args.profile, "n": op.n, "forcing_unknowns": m,
+        "subdomain": {"x": [sub.x_min, sub.x_max], "y": [sub.y_min, sub.y_max]},
+        "conventions": "omega = F in U_inf/delta0*; gains sigma_k = ||q||_E/||f||_F (Chu "
+        "energy over momentum-forcing energy, docs/flow-ns.md); energy gain = sigma_1^2",
+        "omegas": [float(w) for w in omegas], "gains": gains.tolist(),
+        "energy_gain": (gains[:, 0] ** 2).tolist(),
+        "t_lu": [r.t_lu for r in rows], "t_arpack": [r.t_arpack for r in rows],
+        "n_apply": [r.n_apply for r in rows], "time_s": time.perf_counter() - t0,
+        "out_dir": str(res_dir), "files": ["resolvent.json", "gain.png"],
+    }  # fmt: skip
+    (res_dir / "resolvent.json").write_text(json.dumps(doc, indent=1))
+    return doc
+
+
+def _flow_evaluate(args, out: Path, log) -> int:
+    """``flow evaluate``: a controller closed on ``responses.npz`` by algebra
+    (:mod:`mackopt.flow.evaluate`)."""
+    from .evaluate import evaluate_file, write_evaluation
+    from .gas import FlowError
+
+    if args.controller is None:
+        raise FlowError("flow evaluate needs --controller FILE (result.json, summary.json, "
+                        "start record or .npz with A, B, C, D)")  # fmt: skip
+    if args.plant_unstable < 0:
+        raise FlowError(f"--plant-unstable must be >= 0, got {args.plant_unstable}")
+    resp = args.responses if args.responses is not None else out / "responses" / "responses.npz"
+    log(f"evaluate: controller {args.controller}, {args.setup} set-up, responses {resp}")
+    ev = evaluate_file(resp, args.controller, args.setup, args.noise_rms, args.noise_band,
+                       args.plant_unstable)  # fmt: skip
+    if ev.profile and ev.profile != args.profile:
+        log(f"  note: the responses are of profile {ev.profile!r} (--profile {args.profile})")
+    dest = out / "evaluate" / f"{args.controller.stem}-{args.setup}"
+    doc = write_evaluation(ev, dest, extra={
+        "controller_file": str(args.controller), "responses_file": str(resp),
+        "out_dir": str(dest),
+    })  # fmt: skip
+    log(f"  {ev.verdict()}; files in {dest}/")
+    if args.json:
+        json.dump(doc, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(ev.summary())
+        print(f"files in {dest}/")
+    return {True: 0, False: 1, None: 3}[ev.stable]

@@ -62,7 +62,7 @@ FREQ_DIR = "freq"
 class SweepModel:
     """The linear model of one case/profile: ``A`` (n x n sparse), ``B`` (n x n_in),
     ``C`` (n_out x n sparse), names, probe positions [delta0*] (the last ``len(probe_x)``
-    outputs), case and profile names."""
+    outputs), case and profile names, ``sensor_x``: positions [delta0*] of the named sensors."""
 
     A: sp.spmatrix
     B: np.ndarray
@@ -72,6 +72,7 @@ class SweepModel:
     probe_x: np.ndarray = field(default_factory=lambda: np.zeros(0))
     case: str = "paper"
     profile: str = ""
+    sensor_x: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.A = sp.csc_matrix(self.A)
@@ -94,7 +95,7 @@ class SweepModel:
                 h.update(np.ascontiguousarray(a).tobytes())
         h.update(np.ascontiguousarray(self.B).tobytes())
         h.update(json.dumps([self.inputs, self.outputs, self.probe_x.tolist(), self.case,
-                             self.profile]).encode())  # fmt: skip
+                             self.profile, self.sensor_x]).encode())  # fmt: skip
         return h.hexdigest()
 
     def save(self, path: Path) -> None:
@@ -149,7 +150,8 @@ def build_model(
         pnames, Cp = wall_pressure_sensors(op, z, px)
         names, C = names + [f"probe{k}" for k in range(px.size)], sp.vstack([C, Cp])
     prof = op.mesh.config.name if profile is None else profile
-    return SweepModel(A, B, C, list(inputs), names, px, op.case.name, prof)
+    sx = {k: float(v) for k, v in sensors.items()}
+    return SweepModel(A, B, C, list(inputs), names, px, op.case.name, prof, sx)
 
 
 # ---------------------------------------------------------------------------- workers
@@ -185,7 +187,7 @@ def _meta(model: SweepModel, fp: str) -> dict:
     return {
         "fingerprint": fp, "case": model.case, "profile": model.profile,
         "inputs": model.inputs, "outputs": model.outputs, "probe_x": model.probe_x.tolist(),
-        "n": int(model.A.shape[0]),
+        "sensor_x": model.sensor_x, "n": int(model.A.shape[0]),
     }  # fmt: skip
 
 
@@ -282,6 +284,7 @@ def assemble(out: str | Path) -> Path:
     if not done:
         raise FlowError(f"no frequency responses in {out / FREQ_DIR}")
     om = np.array(sorted(done))
+    sx = dict(meta.get("sensor_x", {}))
     T = []
     for w in om:
         with np.load(done[w]) as d:
@@ -291,6 +294,7 @@ def assemble(out: str | Path) -> Path:
         path, omegas=om, T=np.array(T), outputs=np.array(meta["outputs"]),
         inputs=np.array(meta["inputs"]), probe_x=np.array(meta["probe_x"], dtype=float),
         case=meta["case"], profile=meta["profile"], fingerprint=meta["fingerprint"],
+        sensor_names=np.array(list(sx), dtype=str), sensor_x=np.array(list(sx.values()), float),
     )  # fmt: skip
     return path
 
@@ -299,8 +303,9 @@ def load_responses(path: str | Path) -> dict:
     """``responses.npz`` as a dict (names as lists of str, case/profile as str)."""
     with np.load(path) as d:
         r = {k: d[k] for k in d.files}
-    for k in ("outputs", "inputs"):
-        r[k] = [str(s) for s in r[k]]
+    for k in ("outputs", "inputs", "sensor_names"):
+        if k in r:
+            r[k] = [str(s) for s in r[k]]
     for k in ("case", "profile", "fingerprint"):
         r[k] = str(r[k])
     return r
