@@ -360,9 +360,35 @@ def add_flow(sub: Any) -> None:
     p.add_argument("--plant-unstable", type=int, default=0,
                    help="evaluate: unstable poles of the flow model (default 0: globally "
                    "stable)")  # fmt: skip
-    p.add_argument("--out", type=Path, help="output directory (default results/flow-CASE-PROFILE)")
+    p.add_argument("--U-change", dest="u_change", type=float, default=0.0, metavar="PCT",
+                   help="base/responses: off-design free-stream velocity change in percent "
+                   "(same T, sensors and actuator at the same physical positions; responses "
+                   "in the nominal time unit, so F is the nominal F)")  # fmt: skip
+    p.add_argument(
+        "--rho-change",
+        dest="rho_change",
+        type=float,
+        default=0.0,
+        metavar="PCT",
+        help="base/responses: off-design free-stream density change in percent",
+    )
+    p.add_argument("--out", type=Path,
+                   help="output directory (default results/flow-CASE-PROFILE[-U+P][-rho+P])",
+                   )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.set_defaults(handler=_flow)
+
+
+def _off_design(args: argparse.Namespace):
+    """(case, time scale to the nominal units, directory suffix) of --U-change/--rho-change."""
+    from .nfactor import off_design_case, paper_case, time_scale
+
+    nominal = paper_case()
+    case = off_design_case(nominal, args.u_change / 100.0, args.rho_change / 100.0)
+    suffix = "".join(
+        f"-{k}{v:+g}" for k, v in (("U", args.u_change), ("rho", args.rho_change)) if v != 0.0
+    )
+    return case, time_scale(case, nominal), suffix
 
 
 def _f_range(v: list[str]) -> list[float]:
@@ -384,7 +410,16 @@ def _flow(args: argparse.Namespace) -> int:
         raise FlowError(f"--jobs must be >= 1, got {args.jobs}")
     if args.probes < 0:
         raise FlowError(f"--probes must be >= 0, got {args.probes}")
-    out = args.out if args.out is not None else Path("results") / f"flow-{args.case}-{args.profile}"
+    off = args.u_change != 0.0 or args.rho_change != 0.0
+    if off and args.action not in ("base", "responses"):
+        raise FlowError(
+            f"--U-change/--rho-change apply to 'base' and 'responses', not {args.action!r} "
+            "(evaluate a controller on the off-design responses with --responses)"
+        )
+    case, tscale, suffix = _off_design(args)
+    args.flow_case = case
+    name = f"flow-{args.case}-{args.profile}{suffix}"
+    out = args.out if args.out is not None else Path("results") / name
     log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
     if args.action == "evaluate":
         return _flow_evaluate(args, out, log)
@@ -407,7 +442,10 @@ def _flow(args: argparse.Namespace) -> int:
         from .sweep import build_model, run_sweep
 
         t0 = time.perf_counter()
-        model = build_model(op, z, args.probes)
+        model = build_model(op, z, args.probes, time_scale=tscale)
+        if tscale != 1.0:
+            log(f"off-design case {case.name}: A and B scaled by U'/U = {tscale:.6g} "
+                "(nominal time unit)")  # fmt: skip
         log(f"model: n = {model.A.shape[0]}, A nnz = {model.A.nnz}, built in "
             f"{time.perf_counter() - t0:.1f} s")  # fmt: skip
         info = run_sweep(model, omegas, out / "responses", jobs=args.jobs, log=log)
@@ -420,13 +458,13 @@ def _flow(args: argparse.Namespace) -> int:
         print(f"resolvent ({args.case}, {args.profile}): sigma_1 at F = {g}; "
               f"{doc['time_s']:.1f} s; files in {doc['out_dir']}/")  # fmt: skip
     elif args.action == "base":
-        print(f"base flow ({args.case}, {args.profile}): max|N| = {summary['residual_max']:.2e} "
+        print(f"base flow ({case.name}, {args.profile}): max|N| = {summary['residual_max']:.2e} "
               f"after {summary['newton_steps']} steps; T_w/T_inf {summary['Tw_range'][0]:.4f}.."
               f"{summary['Tw_range'][1]:.4f} (similarity {summary['Tw_similarity']:.4f}), "
               f"delta* error {summary['delta_star_err_max']:+.2%} (max |.|, x >= 300); "
               f"files in {out}/")  # fmt: skip
     else:
-        print(f"responses ({args.case}, {args.profile}): {len(omegas)} frequencies, "
+        print(f"responses ({case.name}, {args.profile}): {len(omegas)} frequencies, "
               f"{len(info['computed'])} computed, {len(info['skipped'])} reused, "
               f"{info['time_s']:.1f} s; {info['path']}")  # fmt: skip
     return 0
@@ -443,13 +481,15 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
     if args.action != "base" and path.exists():
         with np.load(path) as d:
             prof, case = str(d["profile"]), str(d["case"])
-            if prof != args.profile or case != args.case:
+            flow_case = str(d["flow_case"]) if "flow_case" in d.files else case
+            if prof != args.profile or case != args.case or flow_case != args.flow_case.name:
                 raise FlowError(
-                    f"{path} is a base flow of case {case!r}, profile {prof!r}, not "
-                    f"{args.case!r}/{args.profile!r}: use another --out or run 'flow base'"
+                    f"{path} is a base flow of case {flow_case!r}, profile {prof!r}, not "
+                    f"{args.flow_case.name!r}/{args.profile!r}: use another --out or run "
+                    "'flow base'"
                 )
             z = np.array(d["z"])
-        op = NSOperator(Mesh.build(mesh_profile(args.profile)))
+        op = NSOperator(Mesh.build(mesh_profile(args.profile)), args.flow_case)
         if z.shape != (op.n,):
             raise FlowError(f"{path} has {z.size} unknowns, the {args.profile} mesh {op.n}")
         log(f"base flow read from {path}")
@@ -460,8 +500,8 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
     from .steady import NewtonConfig, solve_base_flow
 
     t0 = time.perf_counter()
-    op = NSOperator(Mesh.build(mesh_profile(args.profile)))
-    log(f"Newton base flow, case {args.case}, profile {args.profile}: {op.nx} x {op.ny} "
+    op = NSOperator(Mesh.build(mesh_profile(args.profile)), args.flow_case)
+    log(f"Newton base flow, case {op.case.name}, profile {args.profile}: {op.nx} x {op.ny} "
         f"points, n = {op.n}")  # fmt: skip
 
     def progress(s):
@@ -480,12 +520,13 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
     np.savez(
         path, z=bf.z, Q=bf.Q, x=x, y=op.mesh.y, Tw=tw, delta_star=ds,
         delta_star_similarity=ds_sim, Tw_similarity=op.base.Tw_Te, history=hist,
-        profile=args.profile, case=args.case,
+        profile=args.profile, case=args.case, flow_case=op.case.name,
     )  # fmt: skip
     sel = (x >= 300.0) & (x <= op.mesh.config.x_useful)
     err = ds[sel] / ds_sim[sel] - 1.0
     summary = {
-        "case": args.case, "profile": args.profile, "n": op.n, "shape": [op.nx, op.ny],
+        "case": args.case, "flow_case": op.case.name, "mach": op.mach, "Re_delta0": op.Re,
+        "x0": op.scales.x0, "profile": args.profile, "n": op.n, "shape": [op.nx, op.ny],
         "residual_max": bf.residual_max, "newton_steps": len(bf.history) - 1,
         "history_max_residual": [h.res_max for h in bf.history],
         "Tw_similarity": op.base.Tw_Te, "Tw_range": [float(tw[sel].min()), float(tw[sel].max())],

@@ -131,12 +131,17 @@ def build_model(
     op, z: np.ndarray, probes: int | Sequence[float] = 0, *,
     inputs: dict[str, GaussianForcing] | None = None,
     sensors: dict[str, float] | None = None, profile: str | None = None,
+    time_scale: float = 1.0,
 ) -> SweepModel:  # fmt: skip
     """The model at the base state ``z`` of the operator ``op``: A = exact Jacobian, B from
     :func:`~mackopt.flow.forcing.forcing_vector` of ``inputs`` (default w = B_w, u = B_u),
     C from :func:`~mackopt.flow.forcing.wall_pressure_sensors` at ``sensors`` (default the
     paper's y_ff, y_fb, z1..z6) followed by ``probes`` wall probes (a number: equispaced up to
-    the end of the useful domain; or the positions)."""
+    the end of the useful domain; or the positions). ``time_scale``: A and B multiplied by
+    it (an off-design operator expressed in the nominal time unit,
+    :func:`~mackopt.flow.nfactor.time_scale`)."""
+    if not (np.isfinite(time_scale) and time_scale > 0):
+        raise FlowError(f"time_scale must be positive, got {time_scale!r}")
     inputs = {"w": PAPER_BW, "u": PAPER_BU} if inputs is None else inputs
     sensors = dict(PAPER_SENSORS) if sensors is None else sensors
     if np.ndim(probes) == 0:
@@ -145,6 +150,8 @@ def build_model(
         px = np.asarray(probes, dtype=float)
     A = op.jacobian(z)
     B = np.stack([forcing_vector(op, f) for f in inputs.values()], axis=1)
+    if time_scale != 1.0:
+        A, B = (A * time_scale).tocsc(), B * time_scale
     names, C = wall_pressure_sensors(op, z, sensors)
     if px.size:
         pnames, Cp = wall_pressure_sensors(op, z, px)
