@@ -338,6 +338,8 @@ def _run(args: argparse.Namespace) -> int:
         return 1
     log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     doc = write_report(pf, result, out, lqg=args.lqg, full_model=args.full_model, log=log)
+    for w in doc.get("warnings") or []:  # also with -q: they qualify the report
+        print(f"{PROG}: warning: {w}", file=sys.stderr)
     total = time.perf_counter() - t0
     if args.json:
         json.dump({**doc, "out_dir": str(out), "wall_time_s": total}, sys.stdout)

@@ -183,5 +183,5 @@ def test_bad_problem_inputs(tmp_path, capsys):
         with pytest.raises(ProblemError, match=match):
             load_problem_file(p)
     p = _variant(tmp_path, "feedback", tail, '[full_model]\nkind = "frequency-data"')
-    with pytest.raises(ProblemError, match="not available yet"):
-        load_problem_file(p)
+    with pytest.raises(ProblemError, match=r"\[full_model\]\.path: required for kind"):
+        load_problem_file(p)  # the frequency-data errors: tests/test_run_frd.py

@@ -12,7 +12,16 @@ multi-start batch, and writes into an output directory
 * ``sensitivity.png`` (``|S|``, ``|KS|`` against ``bound / |W|``), ``nyquist.png``
   (:func:`~mackopt.analysis.margins.plot_nyquist` of ``L = -T_yu K``, feedback only),
   ``h2.png`` (H2 per sensor with and without control: along ``x`` when the positions are
-  known) and ``controller_bode.png``.
+  known) and ``controller_bode.png``; with a ``frequency-data`` full model also
+  ``h2_along_x.png`` (local H2 along x on the data, normalized by the uncontrolled value at
+  the first sensor, :func:`mackopt.flow.evaluate.plot_h2_along_x`) and, in feedback,
+  ``nyquist_full.png`` (the Nyquist verdict on the data).
+
+Full models: ``ginzburg-landau`` (a state space: closed-loop eigenvalues, exact norms) or
+``frequency-data`` (a ``responses.npz``: the closed loop by algebra on the data,
+:func:`mackopt.flow.evaluate.evaluate_responses`; stability by the generalized Nyquist
+criterion, which may be *undetermined*; peaks of ``S``/``KS`` and local H2 norms on the
+data grid, so band-limited to it). An unstable loop gets no closed-loop values.
 
 Conventions: ``u = K y`` (positive feedback), frequencies in rad per time unit of the ROM
 set, H2 norms for unit-intensity white ``w`` (:mod:`mackopt.analysis.closedloop`), margins
@@ -35,20 +44,31 @@ import numpy as np
 
 from ..synthesis.multistart import controller_from_record, problem_fingerprint, write_json_atomic
 from ..synthesis.plant import LFTPlant, ss_matrices
-from ..synthesis.verify import _jsonable, h2_norms_per_output, structural_minimal, verify
+from ..synthesis.verify import (
+    _jsonable,
+    h2_norm,
+    h2_norms_per_output,
+    structural_minimal,
+    verify,
+)
 from .closedloop import (
     controller_response,
     evaluate_controller,
+    h2_from_frequency_response,
     minimal_model,
     noise_amplifier_model,
 )
 from .margins import comparison_table, loop_margins, plot_nyquist
+from .nyquist import plot_nyquist as plot_nyquist_data
 
 __all__ = [
     "RESULT_FORMAT",
     "ReportError",
     "FullModel",
     "load_full_model",
+    "frequency_data_evaluation",
+    "frequency_band_check",
+    "table2_quantity",
     "loop_plant",
     "full_loop_plant",
     "lqg_baseline",
@@ -108,20 +128,29 @@ class FullModel:
     """A full linear model to evaluate designs on (``[full_model]`` of a problem file).
 
     ``system``: named ``StateSpace`` (inputs ``w, u``; outputs ``y, z_1..``), as
-    :func:`~mackopt.analysis.closedloop.evaluate_controller` takes it; ``positions``:
-    performance sensor -> streamwise position (or None); ``config``: the model's parameters
-    (``GLConfig`` for ``ginzburg-landau``).
+    :func:`~mackopt.analysis.closedloop.evaluate_controller` takes it (None for frequency
+    data); ``positions``: performance sensor -> streamwise position (or None); ``config``:
+    the model's parameters (``GLConfig`` for ``ginzburg-landau``). ``frequency-data``:
+    ``blocks`` (:class:`mackopt.flow.evaluate.FlowBlocks` of the set-up: ``T(i omega)`` on
+    the data grid, omega in rad per time unit of the ROM set), ``path`` (the responses
+    file) and ``plant_unstable`` (the unstable poles of the model behind the data).
     """
 
     kind: str
     setup: str
-    system: control.StateSpace
+    system: control.StateSpace | None
     positions: dict[str, float] | None
     config: Any = None
+    blocks: Any = None
+    path: Path | None = None
+    plant_unstable: int = 0
 
     def along_x(self, x: Sequence[float]) -> control.StateSpace:
         """The same model with performance sensors at the positions ``x`` (increasing)."""
         from ..flow.ginzburg_landau import GinzburgLandau
+
+        if self.kind != "ginzburg-landau":
+            raise ReportError(f"a {self.kind} full model has no sensors to move along x")
 
         cfg = dataclasses.replace(self.config, x_z=tuple(float(v) for v in x), sensors=None)
         return GinzburgLandau(cfg).state_space()
@@ -129,9 +158,25 @@ class FullModel:
 
 def load_full_model(spec: Any) -> FullModel:
     """The :class:`FullModel` of a validated ``[full_model]`` table
-    (:class:`mackopt.problems.FullModelSpec`)."""
+    (:class:`mackopt.problems.FullModelSpec`): the Ginzburg-Landau state space, or the
+    frequency-response blocks of a ``responses.npz`` (already checked against the ROM set
+    by the problem loader) for the set-up."""
+    if spec.kind == "frequency-data":
+        from ..flow.evaluate import flow_blocks
+        from ..flow.gas import FlowError
+
+        try:
+            fb = flow_blocks(spec.responses, spec.setup)
+        except FlowError as exc:
+            raise ReportError(f"full model {spec.path}: {exc}") from None
+        pos = {s: float(fb.x[k]) for k, s in enumerate(fb.names) if not fb.is_probe[k]}
+        pos = {s: x for s, x in pos.items() if np.isfinite(x)} or None
+        return FullModel(
+            spec.kind, spec.setup, None, pos, blocks=fb, path=spec.path,
+            plant_unstable=int(spec.plant_unstable),
+        )  # fmt: skip
     if spec.kind != "ginzburg-landau":
-        raise ReportError(f"full model kind {spec.kind!r} is not available yet")
+        raise ReportError(f"full model kind {spec.kind!r} is not available")
     from ..flow.ginzburg_landau import GinzburgLandau
 
     gl = GinzburgLandau(spec.config)
@@ -206,6 +251,225 @@ def h2_profile(
     return out
 
 
+def table2_quantity(
+    x: Sequence[float],
+    h2_open: Sequence[float],
+    h2_closed: Sequence[float] | None,
+    ref_open: float,
+    x_range: tuple[float, float] | None,
+    reference: str = "z1",
+) -> dict:
+    """The paper's Table 2 quantity: ``max_{x1 <= x <= xS} ||T_{z(x) w}||_2 / ||T_{z1 w}||_2``,
+    the local H2 norm along ``x`` (sensors and probes) over the sensors' span ``[x1, xS]``,
+    normalized by the *uncontrolled* value at the first sensor ``z1``, without control
+    (``open``) and with it (``closed``; NaN when ``h2_closed`` is None or NaN).
+
+    ``x``: the positions of the values (NaN: unknown, left out unless ``x_range`` is None,
+    when every value counts); ``x_range``: ``(x1, xS)``, both ends included (a relative
+    margin of 1e-9). Returns ``reference``, ``x_range``, ``open``, ``closed``, their
+    positions ``x_open``/``x_closed`` and ``points`` (how many values were in the span).
+    """
+    xv = np.asarray(x, dtype=float)
+    ho = np.asarray(h2_open, dtype=float)
+    hc = np.full_like(ho, np.nan) if h2_closed is None else np.asarray(h2_closed, dtype=float)
+    if x_range is None:
+        sel = np.ones(xv.size, dtype=bool)
+    else:
+        lo, hi = float(min(x_range)), float(max(x_range))
+        tol = 1e-9 * max(1.0, abs(lo), abs(hi))
+        sel = np.isfinite(xv) & (xv >= lo - tol) & (xv <= hi + tol)
+    out: dict[str, Any] = {
+        "reference": reference,
+        "reference_open": float(ref_open),
+        "x_range": None if x_range is None else [float(v) for v in x_range],
+        "points": int(sel.sum()),
+        "open": float("nan"),
+        "x_open": float("nan"),
+        "closed": float("nan"),
+        "x_closed": float("nan"),
+    }
+    if not sel.any() or not (np.isfinite(ref_open) and ref_open > 0):
+        return out
+    for key, vals in (("open", ho), ("closed", hc)):
+        v = np.where(sel, vals, np.nan)
+        if np.all(np.isnan(v)):
+            continue
+        k = int(np.nanargmax(v))
+        out[key], out[f"x_{key}"] = float(v[k] / ref_open), float(xv[k])
+    return out
+
+
+def _rom_closure_check(rom_loop: control.StateSpace, K, om: np.ndarray, end_gain: float):
+    """The largest ROM loop gain ``|T_yu K|`` outside the data grid (above its last
+    frequency, and below its first when that is not 0), and where: the Nyquist verdict on
+    the data assumes it small there."""
+    w = [np.geomspace(om[-1], om[-1] * 1e3, 400)[1:]]
+    if om[0] > 0:
+        w.append(np.geomspace(om[0] * 1e-3, om[0], 200)[:-1])
+    w = np.sort(np.concatenate(w))
+    L = controller_response(rom_loop, w)[:, 0, 0] * controller_response(K, w)[:, 0, 0]
+    k = int(np.argmax(np.abs(L)))
+    return float(np.abs(L[k])), float(w[k])
+
+
+def frequency_data_evaluation(
+    full: FullModel,
+    K: control.StateSpace,
+    sensors: Sequence[str],
+    rom_loop: control.StateSpace | None = None,
+    end_gain: float = 0.5,
+) -> tuple[dict, Any]:
+    """The closed loop ``u = K (y + n)`` (positive feedback) on a ``frequency-data`` full
+    model, by :func:`mackopt.flow.evaluate.evaluate_responses` (algebra on the data, Nyquist
+    stability), summarized like :meth:`ClosedLoopEvaluation.to_dict` for the report.
+
+    ``sensors``: the problem's performance sensors (all in the data). Returns the summary
+    (``method = "frequency-data"``; ``stable`` True/False/None = undetermined, ``verdict``,
+    ``reasons``; per sensor ``h2_open``, ``h2_closed``, ``h2_ratio`` (local H2 by the
+    trapezoid rule on the grid, band-limited to it); ``hinf_S``, ``hinf_KS``: the largest
+    singular values on the grid (lower bounds of the norms) and their frequencies;
+    ``modulus_margin_grid = 1/hinf_S``; ``table2`` (:func:`table2_quantity` over every
+    output with a known position between the first and the last sensor); ``grid``; the
+    Nyquist results ``stability`` (feedback) and ``true_loop`` (feedforward); ``messages``)
+    and the :class:`~mackopt.flow.evaluate.FlowEvaluation`. An unstable loop has no
+    closed-loop values (None in JSON); an undetermined one has them, ``meaningful`` False.
+    Frequencies in rad per time unit of the ROM set.
+
+    ``rom_loop``: the ROM's ``T_yu`` (feedback): the Nyquist verdict closes the curve outside
+    the grid by the small-gain assumption ``||T_yu K|| < 1``; when the ROM's loop gain
+    exceeds ``end_gain`` (the end-gain test of :func:`~mackopt.analysis.nyquist.nyquist_winding`)
+    outside the grid, the assumption is contradicted and a "stable"/"unstable" verdict is
+    turned into undetermined, with the reason.
+    """
+    from ..flow.evaluate import evaluate_responses
+    from ..flow.gas import FlowError
+
+    try:
+        ev = evaluate_responses(full.blocks, K, full.setup, plant_unstable=full.plant_unstable)
+    except FlowError as exc:
+        raise ReportError(f"full model {full.path}: {exc}") from None
+    if rom_loop is not None and ev.stability is not None:
+        g, w = _rom_closure_check(rom_loop, K, ev.omegas, end_gain)
+        if g > end_gain:
+            why = (
+                f"the ROM's loop gain |T_yu K| reaches {g:.3g} at omega = {w:.4g}, outside the "
+                f"data grid [{ev.omegas[0]:.4g}, {ev.omegas[-1]:.4g}]: the small-gain closure "
+                "of the Nyquist curve is not credible (extend the grid)"
+            )
+            ev.stability.reasons.append(why)
+            ev.messages.append(f"stability undetermined: {why}")
+            if ev.stable is not None:
+                ev.stable = None
+                ev.stability.stable = None
+                ev.stability.winding = None
+                ev.stability.closed_loop_unstable = None
+    idx = {s: ev.names.index(s) for s in sensors}
+    nan = float("nan")
+    cl = ev.stable is not False
+    xs = [float(ev.x[idx[s]]) for s in sensors]
+    known = sensors and all(np.isfinite(xs))
+    ref = sensors[0] if sensors else ev.names[0]
+    ref_open = float(ev.h2_open[ev.names.index(ref)])
+    if known:
+        t2 = table2_quantity(ev.x, ev.h2_open, ev.h2_closed if cl else None, ref_open,
+                             (xs[0], xs[-1]), ref)  # fmt: skip
+    else:  # positions unknown: the sensors only
+        k = [idx[s] for s in sensors]
+        t2 = table2_quantity(np.full(len(k), nan), ev.h2_open[k],
+                             ev.h2_closed[k] if cl else None, ref_open, None, ref)  # fmt: skip
+    reasons = list(ev.stability.reasons) if ev.stability is not None else []
+    d = {
+        "method": "frequency-data",
+        "setup": ev.setup,
+        "measurement": ev.y,
+        "stable": ev.stable,
+        "verdict": ev.verdict(),
+        "meaningful": ev.meaningful,
+        "reasons": reasons,
+        "max_real": None,
+        "controller_stable": ev.controller_unstable == 0,
+        "controller_unstable_poles": ev.controller_unstable,
+        "max_real_controller": ev.controller_max_real,
+        "sensors": list(sensors),
+        "h2_open": {s: float(ev.h2_open[k]) for s, k in idx.items()},
+        "h2_closed": {s: float(ev.h2_closed[k]) if cl else nan for s, k in idx.items()},
+        "h2_ratio": {s: float(ev.h2_ratio[k]) if cl else nan for s, k in idx.items()},
+        "hinf_S": ev.peak_S,
+        "hinf_S_frequency": ev.peak_S_frequency,
+        "hinf_KS": ev.peak_KS,
+        "hinf_KS_frequency": ev.peak_KS_frequency,
+        "hinf_on_grid": True,
+        "modulus_margin_grid": 1.0 / ev.peak_S if cl and ev.peak_S > 0 else nan,
+        "table2": t2,
+        "grid": {
+            "n": int(ev.omegas.size),
+            "omega_min": float(ev.omegas[0]),
+            "omega_max": float(ev.omegas[-1]),
+        },  # fmt: skip
+        "stability": ev.stability.to_dict() if ev.stability is not None else None,
+        "true_loop": ev.true_loop.to_dict() if ev.true_loop is not None else None,
+        "messages": list(ev.messages),
+    }
+    return _jsonable(d), ev
+
+
+def frequency_band_check(
+    plant: LFTPlant, sensors: Sequence[str], omegas: np.ndarray, tol: float = 0.01
+) -> list[str]:
+    """Whether a data grid covers the ROM's band: for each performance sensor, the ROM's
+    ``||T_{z w}||_2^2`` by the trapezoid rule on ``omegas`` against its Lyapunov value
+    (a message when they differ by more than ``tol`` relative: the grid misses part of the
+    band, or under-resolves it). Returns the messages (empty: covered). Frequencies in rad
+    per time unit of the ROM set, which the data must share."""
+    om = np.asarray(omegas, dtype=float)
+    zero = control.ss([], [], [], np.zeros((plant.nu, plant.ny)))
+    msgs = []
+    for s in sensors:
+        G = structural_minimal(plant.closed_loop_channel(zero, s))
+        exact = h2_norm(G)
+        if not (np.isfinite(exact) and exact > 0):
+            continue
+        quad = float(h2_from_frequency_response(om, controller_response(G, om))[0])
+        frac = (quad / exact) ** 2
+        if abs(frac - 1.0) > tol:
+            why = "misses part of the ROM band" if frac < 1 else "under-resolves the ROM band"
+            msgs.append(
+                f"the data grid [{om[0]:.4g}, {om[-1]:.4g}] ({om.size} frequencies) holds "
+                f"{100 * frac:.1f} % of the ROM's ||T_{s}w||_2^2 (Lyapunov {exact**2:.4g}): it "
+                f"{why}; the full model's local H2 norms are band-limited to the grid"
+            )
+    return msgs
+
+
+def _peak_outside(name: str, freq: float, om: np.ndarray) -> str | None:
+    f = _num(freq)
+    if not np.isfinite(f) or om[0] <= f <= om[-1]:
+        return None
+    return (
+        f"the ROM's {name} peaks at omega = {f:.4g}, outside the data grid "
+        f"[{om[0]:.4g}, {om[-1]:.4g}]: the full model's grid peak is a lower bound there"
+    )
+
+
+def _frd_profile(evs: dict[str, Any]) -> dict | None:
+    """Local H2 along x on the probes (sorted by x) of frequency-data evaluations: ``x``,
+    ``names``, ``open`` and one entry per controller (None for an unstable loop)."""
+    ev = next(iter(evs.values()))
+    sel = ev.is_probe & np.isfinite(ev.x)
+    if not sel.any():
+        return None
+    k = np.flatnonzero(sel)[np.argsort(ev.x[sel])]
+    out: dict[str, Any] = {
+        "x": ev.x[k].tolist(),
+        "names": [ev.names[i] for i in k],
+        "open": ev.h2_open[k].tolist(),
+    }
+    for name, e in evs.items():
+        out[name] = e.h2_closed[k].tolist() if e.stable is not False else None
+        out[f"{name}_stable"] = e.stable
+    return out
+
+
 # ---------------------------------------------------------------------------- figures
 def _figure(nrows: int = 1, ncols: int = 1, size=(7.0, 4.5)):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -234,10 +498,14 @@ def _mag(sys: control.StateSpace, om: np.ndarray) -> np.ndarray:
     return np.abs(controller_response(sys, om)[:, 0, 0])
 
 
-def _plot_bounds(path: Path, prob: Any, om: np.ndarray, loops: dict[str, tuple]) -> bool:
+def _plot_bounds(
+    path: Path, prob: Any, om: np.ndarray, loops: dict[str, tuple], data: dict | None = None
+) -> bool:
     """|G| of every SISO H-infinity requirement's channel against bound / |W_L W_R|.
 
-    ``loops``: label -> (plant, K, linestyle). False when there is nothing to plot."""
+    ``loops``: label -> (plant, K, linestyle); ``data``: label -> (omegas, {channel:
+    magnitude on omegas}, linestyle), curves from frequency data (channels ``S``, ``KS``).
+    False when there is nothing to plot."""
     reqs = [r for r in prob.requirements if r.kind == "hinf"]
     reqs = [r for r in reqs if prob.channel_sizes(r) == (1, 1)]
     if not reqs:
@@ -248,6 +516,11 @@ def _plot_bounds(path: Path, prob: Any, om: np.ndarray, loops: dict[str, tuple])
             if r.channel in plant.channels:
                 G = structural_minimal(plant.closed_loop_channel(K, r.channel))
                 ax.loglog(om, _mag(G, om), style, lw=1.2, label=label)
+        for label, (w, curves, style) in (data or {}).items():
+            if r.channel in curves:
+                pos = np.asarray(w) > 0
+                ax.loglog(np.asarray(w)[pos], np.asarray(curves[r.channel])[pos], style,
+                          lw=1.2, label=label)  # fmt: skip
         w = np.ones_like(om)
         for side in ("left", "right"):
             resp = r.weight_response(om, side)
@@ -273,10 +546,12 @@ def _plot_h2(path: Path, sensors: list[str], doc: dict, positions: dict | None, 
     if positions and all(s in positions for s in sensors):
         xs = [positions[s] for s in sensors]
         if prof:
-            ax.plot(prof["x"], prof["open"], "k-", lw=1.2, label="full model, no control")
-            ax.plot(prof["x"], prof["structured"], "b-", lw=1.2, label="full model, K")
-            if "lqg" in prof:
-                ax.plot(prof["x"], prof["lqg"], "g:", lw=1.2, label="full model, LQG")
+            px = np.array([_num(v) for v in prof["x"]])
+            for key, style, label in (("open", "k-", "full model, no control"),
+                                      ("structured", "b-", "full model, K"),
+                                      ("lqg", "g:", "full model, LQG")):  # fmt: skip
+                if prof.get(key) is not None:
+                    ax.plot(px, [_num(v) for v in prof[key]], style, lw=1.2, label=label)
         mk = "o" if len(xs) == 1 else "o--"
         ax.plot(xs, [_num(rom["h2_open"][s]) for s in sensors], "k" + mk, ms=5, mfc="none",
                 label="ROM, no control")  # fmt: skip
@@ -370,7 +645,17 @@ def _table2_row(label: str, doc_part: dict, sensors: list[str], setup: str) -> d
         "gain_margin_db": m.get("gain_margin_db"),
         "phase_margin": m.get("phase_margin"),
         "delay_margin": m.get("delay_margin"),
+        "table2_rom": (doc_part.get("table2_rom") or {}).get("closed"),
+        "table2_full": (full.get("table2") or {}).get("closed") if full else None,
+        "loop_full": _loop_verdict(full) if full else None,
     }
+
+
+def _loop_verdict(ev: dict) -> str:
+    """stable / UNSTABLE / undetermined of a full-model evaluation (either kind)."""
+    if ev.get("stable") is None:
+        return "undetermined"
+    return "stable" if ev["stable"] else "UNSTABLE"
 
 
 def _table2_md(rows: list[dict], sensors: list[str]) -> str:
@@ -382,12 +667,17 @@ def _table2_md(rows: list[dict], sensors: list[str]) -> str:
     tag = " (ROM / full)" if has_full else " (ROM)"
     head = ["design", "set-up", "controller", "objective"]
     head += [f"H2 ratio {s}{tag}" for s in sensors]
+    ref = sensors[0] if sensors else "z1"
+    head += [f"max_x H2(x)/H2₀({ref}){tag}"]
     head += [f"‖S‖∞{tag}", f"‖KS‖∞{tag}", "modulus margin", "GM [dB]", "PM [deg]"]
+    if has_full:
+        head += ["loop (full)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
         full = r.get("h2_ratio_full") or {}
         cells = [r["design"], r["setup"], str(r["controller"]), _f(r["objective"], 5)]
         cells += [pair(r["h2_ratio_rom"][s], full.get(s)) for s in sensors]
+        cells += [pair(r.get("table2_rom"), r.get("table2_full"))]
         cells += [
             pair(r["hinf_S"], r["hinf_S_full"]),
             pair(r["hinf_KS"], r["hinf_KS_full"]),
@@ -395,6 +685,8 @@ def _table2_md(rows: list[dict], sensors: list[str]) -> str:
             _f(r["gain_margin_db"]),
             _f(r["phase_margin"]),
         ]
+        if has_full:
+            cells += [r.get("loop_full") or "-"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -405,6 +697,61 @@ def _matrix_md(K: dict) -> str:
         for key in ("A", "B", "C", "D"):
             lines.append(f"{key} = " + np.array2string(np.array(K[key]), prefix=f"{key} = "))
     return "\n".join(lines + ["```"])
+
+
+def _rom_table2(ev: Any, sensors: list[str], positions: dict | None) -> dict:
+    """:func:`table2_quantity` of a ROM evaluation (its sensors only)."""
+    known = bool(positions) and all(s in positions for s in sensors)
+    xs = [positions[s] for s in sensors] if known else None
+    closed = [ev.h2_closed[s] for s in sensors] if ev.stable else None
+    return table2_quantity(
+        xs if xs else [float("nan")] * len(sensors), [ev.h2_open[s] for s in sensors], closed,
+        ev.h2_open[sensors[0]], (xs[0], xs[-1]) if xs else None, sensors[0],
+    )  # fmt: skip
+
+
+def _gl_table2(ev: dict, prof: dict, key: str, sensors: list[str], xs: list[float]) -> dict:
+    """:func:`table2_quantity` of a state-space full model: its sensors and the profile's
+    points along x."""
+    x = [*xs, *prof["x"]]
+    ho = [_num(ev["h2_open"][s]) for s in sensors] + list(prof["open"])
+    hc = [_num(ev["h2_closed"][s]) for s in sensors] + list(prof[key])
+    return table2_quantity(x, ho, hc, _num(ev["h2_open"][sensors[0]]), (xs[0], xs[-1]), sensors[0])
+
+
+def _frequency_data_full(
+    fm: FullModel, K, K_lqg, sensors: list[str], structured: dict, lqg_doc: dict | None,
+    fevs: dict, rom_loop: control.StateSpace | None,
+) -> dict:  # fmt: skip
+    """The ``full_model`` part of result.json for frequency data; fills ``structured["full"]``,
+    ``lqg_doc["full"]`` and ``fevs`` (label -> FlowEvaluation, for the figures)."""
+    ev_d, fev = frequency_data_evaluation(fm, K, sensors, rom_loop)
+    structured["full"] = ev_d
+    fevs["K"] = fev
+    if K_lqg is not None and lqg_doc is not None:
+        lq_d, lq_ev = frequency_data_evaluation(fm, K_lqg, sensors, rom_loop)
+        lqg_doc["full"] = lq_d
+        lqg_doc["margins_full"] = None
+        fevs["LQG"] = lq_ev
+    fb = fm.blocks
+    prof = _frd_profile({"structured": fev, **({"lqg": fevs["LQG"]} if "LQG" in fevs else {})})
+    return {
+        "kind": fm.kind,
+        "setup": fm.setup,
+        "path": str(fm.path),
+        "states": None,
+        "config": None,
+        "case": fb.case,
+        "flow_profile": fb.profile,
+        "measurement": fb.y,
+        "outputs": list(fb.names),
+        "grid": ev_d["grid"],
+        "plant_unstable": fm.plant_unstable,
+        "positions": fm.positions,
+        "evaluation": ev_d,
+        "margins": None,
+        "profile": prof,
+    }
 
 
 def write_report(
@@ -420,8 +767,11 @@ def write_report(
     ``pf``: a :class:`mackopt.problems.ProblemFile` (its ``romset`` and ``full_model`` are
     used when present); ``batch``: the :class:`BatchResult` of its batch; ``lqg``: compute
     the LQG baseline (:func:`lqg_baseline`) of a noise-amplifier plant; ``full_model``:
-    evaluate on ``pf.full_model`` when the file names one. Returns the ``result.json``
-    document. Raises :class:`ReportError` when the batch produced no controller.
+    evaluate on ``pf.full_model`` when the file names one (a state space, or frequency data:
+    :func:`frequency_data_evaluation`, with :func:`frequency_band_check` of the data grid
+    against the ROM). Returns the ``result.json`` document; its ``warnings`` (strings that
+    name the problem file and the data file) are also in ``report.md``. Raises
+    :class:`ReportError` when the batch produced no controller.
     """
     t0 = time.perf_counter()
     say = log or (lambda _line: None)
@@ -455,6 +805,8 @@ def write_report(
         "rom": rom_ev.to_dict() if rom_ev else None,
         "margins": _margins_json(margins),
     }
+    if rom_ev is not None and sensors:
+        structured["table2_rom"] = _rom_table2(rom_ev, sensors, positions)
 
     # -- LQG baseline on the same plant
     lqg_doc = None
@@ -477,37 +829,69 @@ def write_report(
             "margins": _margins_json(m_lqg),
             "controller": _ss_dict(K_lqg),
         }
+        if sensors:
+            lqg_doc["table2_rom"] = _rom_table2(lqg_ev, sensors, positions)
         timings["lqg_s"] = time.perf_counter() - t
 
     # -- full model
     full_doc = None
+    fm = None
+    G_full = None
+    fevs: dict[str, Any] = {}  # frequency data: label -> FlowEvaluation
+    warnings: list[str] = []
     spec = getattr(pf, "full_model", None)
     if full_model and spec is not None and noise_amp:
         t = time.perf_counter()
         say(f"evaluating on the full model ({spec.kind}, {spec.setup}) ...")
         fm = load_full_model(spec)
-        ev = evaluate_controller(fm.system, K, fm.setup)
-        structured["full"] = ev.to_dict()
-        full_doc = {
-            "kind": fm.kind,
-            "setup": fm.setup,
-            "states": int(fm.system.nstates),
-            "config": _jsonable(dataclasses.asdict(fm.config)) if fm.config is not None else None,
-            "positions": fm.positions,
-            "evaluation": ev.to_dict(),
-        }
-        ctrl = {"structured": K}
-        G_full = full_loop_plant(fm)
-        m_full = loop_margins(G_full, K)
-        full_doc["margins"] = _margins_json(m_full)
-        if K_lqg is not None:
-            lqg_doc["full"] = evaluate_controller(fm.system, K_lqg, fm.setup).to_dict()
-            lqg_doc["margins_full"] = _margins_json(loop_margins(G_full, K_lqg))
-            ctrl["lqg"] = K_lqg
-        if fm.kind == "ginzburg-landau" and ev.stable:
-            cfg = fm.config
-            x = np.linspace(cfg.x_w - 4.0, max(cfg.z_positions) + 12.0, 49)
-            full_doc["profile"] = h2_profile(fm, ctrl, x)
+        if fm.kind == "frequency-data":
+            full_doc = _frequency_data_full(fm, K, K_lqg, sensors, structured, lqg_doc, fevs, G)
+            om_d = fm.blocks.omegas
+            where = f"{pf.path}: [full_model].path {fm.path}"
+            warnings += [f"{where}: {m}" for m in frequency_band_check(plant, sensors, om_d)]
+            for name, key in (("||S||inf", "hinf_S_frequency"), ("||KS||inf", "hinf_KS_frequency")):
+                msg = _peak_outside(name, (structured["rom"] or {}).get(key), om_d)
+                if msg and not (name == "||S||inf" and setup == "feedforward"):
+                    warnings.append(f"{where}: {msg}")
+            ev_d = full_doc["evaluation"]
+            if ev_d["stable"] is not True:
+                warnings.append(
+                    f"{where}: the structured controller's loop on the full model is "
+                    f"{_loop_verdict(ev_d)}" + (f" ({'; '.join(ev_d['reasons'])})"
+                                            if ev_d["reasons"] else "")
+                )  # fmt: skip
+            full_doc["warnings"] = list(warnings)
+        else:
+            ev = evaluate_controller(fm.system, K, fm.setup)
+            structured["full"] = ev.to_dict()
+            full_doc = {
+                "kind": fm.kind,
+                "setup": fm.setup,
+                "states": int(fm.system.nstates),
+                "config": _jsonable(dataclasses.asdict(fm.config))
+                if fm.config is not None
+                else None,
+                "positions": fm.positions,
+                "evaluation": structured["full"],  # the same dict (gets the table2 below)
+            }
+            ctrl = {"structured": K}
+            G_full = full_loop_plant(fm)
+            m_full = loop_margins(G_full, K)
+            full_doc["margins"] = _margins_json(m_full)
+            if K_lqg is not None:
+                lqg_doc["full"] = evaluate_controller(fm.system, K_lqg, fm.setup).to_dict()
+                lqg_doc["margins_full"] = _margins_json(loop_margins(G_full, K_lqg))
+                ctrl["lqg"] = K_lqg
+            if fm.kind == "ginzburg-landau" and ev.stable:
+                cfg = fm.config
+                x = np.linspace(cfg.x_w - 4.0, max(cfg.z_positions) + 12.0, 49)
+                full_doc["profile"] = h2_profile(fm, ctrl, x)
+                xs = [positions[s] for s in sensors] if positions else None
+                for part, key in ((structured, "structured"), (lqg_doc, "lqg")):
+                    if part is not None and key in full_doc["profile"] and xs:
+                        part["full"]["table2"] = _gl_table2(
+                            part["full"], full_doc["profile"], key, sensors, xs
+                        )
         timings["full_model_s"] = time.perf_counter() - t
 
     # -- document
@@ -536,10 +920,12 @@ def write_report(
         "verification": rec.get("verification"),
         "requirements": reqs,
         "rom": structured["rom"],
+        "table2_rom": structured.get("table2_rom"),
         "margins": structured["margins"],
         "controller": _ss_dict(K),
         "lqg": lqg_doc,
         "full_model": full_doc,
+        "warnings": warnings,
         "batch": {
             k: batch.summary.get(k)
             for k in (
@@ -566,16 +952,40 @@ def write_report(
     loops: dict[str, tuple] = {"K (ROM)": (plant, K, "b-")}
     if K_lqg is not None:
         loops["LQG (ROM)"] = (plant, K_lqg, "g:")
-    if full_doc is not None:
+    data_curves: dict[str, tuple] = {}
+    if full_doc is not None and fm.system is not None:
         loops["K (full model)"] = (noise_amplifier_model(fm.system, fm.setup), K, "c--")
-    if _plot_bounds(out / "sensitivity.png", prob, om, loops):
+    for (label, fev), style in zip(fevs.items(), ("c--", "m-."), strict=False):
+        if fev.stable is not False:  # no closed-loop curves of an unstable loop
+            sv = {c: np.linalg.svd(M, compute_uv=False)[:, 0] for c, M in
+                  (("S", fev.S), ("KS", fev.KS))}  # fmt: skip
+            tag = "" if fev.meaningful else f", {fev.verdict()}"
+            data_curves[f"{label} (full model, data{tag})"] = (fev.omegas, sv, style)
+    if _plot_bounds(out / "sensitivity.png", prob, om, loops, data_curves):
         doc["figures"].append("sensitivity.png")
-    if G is not None or full_doc is not None:  # feedforward: the full model's true loop
+    fev = fevs.get("K")
+    if G is not None or G_full is not None:  # feedforward: the full model's true loop
         plot_nyquist(G if G is not None else G_full, K, out / "nyquist.png", annotate=True)
         doc["figures"].append("nyquist.png")
+    elif fev is not None and fev.true_loop is not None:  # feedforward on data: the true loop
+        plot_nyquist_data(fev.true_loop, out / "nyquist.png",
+                          f"true loop through {fev.y} (full model, data): "
+                          f"{fev.true_loop.verdict()}")  # fmt: skip
+        doc["figures"].append("nyquist.png")
+    if fev is not None and fev.stability is not None:
+        title = f"det(I - T_yu K) on the full model's data: {fev.stability.verdict()}"
+        plot_nyquist_data(fev.stability, out / "nyquist_full.png", title)
+        doc["figures"].append("nyquist_full.png")
     if rom_ev is not None:
-        _plot_h2(out / "h2.png", sensors, _jsonable(doc), positions, unit)
+        pos_plot = positions or (fm.positions if fm is not None else None)
+        _plot_h2(out / "h2.png", sensors, _jsonable(doc), pos_plot, unit)
         doc["figures"].append("h2.png")
+    if fev is not None:
+        from ..flow.evaluate import plot_h2_along_x
+
+        plot_h2_along_x(fevs, out / "h2_along_x.png", unit or "x",
+                        sensors[0] if sensors else "z1")  # fmt: skip
+        doc["figures"].append("h2_along_x.png")
     bode = {"K": K, **({"LQG": K_lqg} if K_lqg is not None else {})}
     _plot_bode(out / "controller_bode.png", om, bode)
     doc["figures"].append("controller_bode.png")
@@ -587,6 +997,73 @@ def write_report(
     (out / "report.md").write_text(_report_md(doc, pf, structured, lqg_doc, sensors, unit))
     say(f"wrote {out / 'report.md'} and {out / 'result.json'}")
     return doc
+
+
+def _frequency_data_md(fm: dict, lqg_doc: dict | None, sensors: list[str]) -> list[str]:
+    """The report section of a frequency-data full model: verdict, peaks, local H2."""
+    e = fm["evaluation"]
+    g = fm["grid"]
+    parts = [("structured", e)] + ([("LQG", lqg_doc["full"])] if lqg_doc and lqg_doc.get("full")
+                                   else [])  # fmt: skip
+    lines = [
+        "## Full model from frequency data",
+        "",
+        f"`{fm['path']}` (case {fm['case'] or '-'}, profile {fm['flow_profile'] or '-'}): "
+        f"{g['n']} frequencies in [{_f(g['omega_min'])}, {_f(g['omega_max'])}] rad/time unit, "
+        f"set-up {fm['setup']} (y = {fm['measurement']}). The closed loop is computed by "
+        "algebra on the data (T^c = T_zw + T_zu K S T_yw, "
+        + (
+            "S = (I - T_yu K)^-1); stability by the generalized Nyquist criterion on "
+            f"det(I - T_yu K) (plant with {fm['plant_unstable']} unstable poles)"
+            if fm["setup"] == "feedback"
+            else "S = I: y is blind to u in the design); with a stable plant the loop is "
+            "stable iff K is, and the true loop through the measured T_yu is checked by "
+            "the Nyquist criterion"
+        )
+        + "; norms on the grid only (peaks: lower bounds; local H2: band-limited).",
+        "",
+        "| controller | loop | ‖S‖ grid peak (at ω) | ‖KS‖ grid peak (at ω) | "
+        + " | ".join(f"H2 {s}: open / K (ratio)" for s in sensors)
+        + " | max_x H2(x)/H2₀ open / K |",
+        "|" + "|".join("---" for _ in range(5 + len(sensors))) + "|",
+    ]
+    for name, d in parts:
+        t2 = d.get("table2") or {}
+        cells = [name, d["verdict"] + ("" if d["meaningful"] or d["stable"] is False
+                                       else " (values valid only if stable)"),  # fmt: skip
+                 f"{_f(d['hinf_S'])} ({_f(d['hinf_S_frequency'])})",
+                 f"{_f(d['hinf_KS'])} ({_f(d['hinf_KS_frequency'])})"]  # fmt: skip
+        cells += [
+            f"{_f(d['h2_open'][s])} / {_f(d['h2_closed'][s])} ({_f(d['h2_ratio'][s])})"
+            for s in sensors
+        ]
+        cells += [f"{_f(t2.get('open'))} / {_f(t2.get('closed'))}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    for name, d in parts:
+        nyq = d.get("stability") or d.get("true_loop")
+        if nyq is not None:
+            what = "Nyquist" if d.get("stability") else "true loop (Nyquist)"
+            lines.append(
+                f"* {name}: {what} {nyq['verdict']}"
+                + (f", N = {nyq['winding']}, Z = {nyq['closed_loop_unstable']}"
+                   if nyq.get("winding") is not None else "")
+                + (f"; undetermined because: {'; '.join(nyq['reasons'])}" if nyq["reasons"]
+                   else "")
+                + (f"; assumes: {'; '.join(nyq['assumptions'])}" if nyq.get("assumptions")
+                   else "")
+                + "."
+            )  # fmt: skip
+        if d["stable"] is False:
+            lines.append(f"* {name}: closed loop UNSTABLE: no closed-loop values are given.")
+    prof = fm.get("profile")
+    if prof:
+        lines.append(
+            f"* Local H2 along x on {len(prof['x'])} probes (x from {_f(prof['x'][0])} to "
+            f"{_f(prof['x'][-1])}): `h2_along_x.png` (normalized by the uncontrolled value at "
+            f"{sensors[0] if sensors else 'z1'}), values in result.json `full_model.profile`."
+        )
+    return lines + [""]
 
 
 def _report_md(doc: dict, pf: Any, structured: dict, lqg_doc: dict | None, sensors, unit) -> str:
@@ -605,10 +1082,22 @@ def _report_md(doc: dict, pf: Any, structured: dict, lqg_doc: dict | None, senso
         "## Summary (the paper's Table 2 row)",
         "",
     ]
+    if doc.get("warnings"):
+        lines[-2:-2] = ["**Warnings:**", ""] + [f"* {w}" for w in doc["warnings"]] + [""]
     rows = [_table2_row("structured", _jsonable(structured), sensors, setup)]
     if lqg_doc is not None:
         rows.append(_table2_row("LQG", _jsonable(lqg_doc), sensors, setup))
     lines += [_table2_md(rows, sensors), ""]
+    ref = sensors[0] if sensors else "z1"
+    lines += [
+        f"`max_x H2(x)/H2₀({ref})`: the largest local H2 norm with control between the first "
+        f"and the last performance sensor, over the uncontrolled H2 norm at {ref} (ROM: at "
+        "the sensors; full model: the sensors and the points along x in that span).",
+        "",
+    ]
+    fm_doc = doc.get("full_model") or {}
+    if fm_doc.get("kind") == "frequency-data":
+        lines += _frequency_data_md(fm_doc, lqg_doc, sensors)
     lines += ["## Requirements (exact norms)", ""]
     lines += ["| requirement | kind | channel | role | value | bound / weight | satisfied |"]
     lines += ["|---|---|---|---|---|---|---|"]
@@ -647,7 +1136,18 @@ def _report_md(doc: dict, pf: Any, structured: dict, lqg_doc: dict | None, senso
             if fm:
                 cells += [_f(lqg_doc["full"]["h2_ratio"][s])]
         lines.append("| " + " | ".join(cells) + " |")
-    if fm:
+    if fm and fm["kind"] == "frequency-data":
+        e = fm["evaluation"]
+        g = fm["grid"]
+        lines += [
+            "",
+            f"Full model: frequency data `{fm['path']}` ({g['n']} frequencies in "
+            f"[{_f(g['omega_min'])}, {_f(g['omega_max'])}], {fm['setup']}, y = "
+            f"{fm['measurement']}): closed loop **{e['verdict']}**; grid peaks ‖S‖ = "
+            f"{_f(e['hinf_S'])}, ‖KS‖ = {_f(e['hinf_KS'])} (lower bounds of the norms); local "
+            "H2 norms band-limited to the grid.",
+        ]
+    elif fm:
         e = fm["evaluation"]
         lines += [
             "",
@@ -680,14 +1180,21 @@ def _report_md(doc: dict, pf: Any, structured: dict, lqg_doc: dict | None, senso
             + (
                 " The full-model rows are the true loop: the small upstream T_yu of the "
                 "geometry, which the design neglects (Nyquist plot)."
-                if fm
+                if fm and fm.get("margins")
+                else ""
+            )
+            + (
+                " On the full model's data the true loop (through the measured T_yu of "
+                f"{fm['measurement']}) is {fm['evaluation']['true_loop']['verdict']} (Nyquist "
+                "plot of det(I - T_yu K))."
+                if fm and (fm.get("evaluation") or {}).get("true_loop")
                 else ""
             ),
             "",
         ]
-    if mrows:
+    m = doc["margins"] or (fm or {}).get("margins")
+    if mrows and m:
         lines.append(comparison_table(mrows))
-        m = doc["margins"] or (fm or {}).get("margins")
         lines.append(
             f"Structured ({'ROM' if doc['margins'] else 'full model'}): phase crossover "
             f"{_f(m['phase_crossover'])}, gain crossover {_f(m['gain_crossover'])}, "
@@ -792,6 +1299,7 @@ def _compare_rows(docs: list[dict]) -> list[dict]:
                     "hinf_S": _num(rom.get("hinf_S")),
                     "hinf_KS": _num(rom.get("hinf_KS")),
                     "margins": _scalars(m),
+                    "full_model": (f"{fm.get('kind')}: {_loop_verdict(full)}" if full else "-"),
                 }
             )
     return rows
@@ -803,6 +1311,7 @@ def compare_table(docs: list[dict]) -> str:
     head = ["result", "design", "set-up", "controller", "objective"]
     head += [f"H2 ratio {s} (ROM / full)" for s in sensors]
     head += ["‖S‖∞", "‖KS‖∞", "GM [dB]", "PM [deg]", "modulus margin", "delay margin"]
+    head += ["full model: loop"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for r in _compare_rows(docs):
         m = r["margins"]
@@ -813,6 +1322,7 @@ def compare_table(docs: list[dict]) -> str:
         cells += [_f(r["hinf_S"]), _f(r["hinf_KS"])]
         cells += [_f(m.get(k)) for k in ("gain_margin_db", "phase_margin", "modulus_margin",
                                           "delay_margin")]  # fmt: skip
+        cells += [r["full_model"]]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

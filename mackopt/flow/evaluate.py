@@ -76,6 +76,8 @@ __all__ = [
     "evaluate_responses",
     "evaluate_file",
     "write_evaluation",
+    "plot_h2_along_x",
+    "save_responses",
 ]
 
 MEASUREMENTS = {"feedback": "y_fb", "feedforward": "y_ff"}
@@ -523,8 +525,29 @@ def _plt():
 
 
 def _plot_h2(ev: FlowEvaluation, path: Path) -> None:
+    plot_h2_along_x({"": ev}, path)
+
+
+def plot_h2_along_x(
+    evaluations: dict[str, FlowEvaluation],
+    path: str | Path,
+    x_label: str = "x [delta0*]",
+    reference: str = "z1",
+) -> Path:
+    """PNG of the local H2 norm along x with and without control (the paper's figure 8c).
+
+    ``evaluations``: label -> :class:`FlowEvaluation` on the same responses (the
+    uncontrolled curve is the first one's; an empty label reads "with control"); every curve
+    is divided by the uncontrolled local H2 at ``reference`` (default ``z1``; else the first
+    output). Probes are lines, named sensors dots; the closed-loop curve of an unstable loop
+    is left out and an undetermined one is marked in the legend. ``x_label``: the unit of
+    the positions (``x`` [delta0*] for the flow; output index when positions are unknown).
+    Returns ``path``."""
     plt = _plt()
-    ref_k = ev.names.index("z1") if "z1" in ev.names else 0
+    path = Path(path)
+    evs = list(evaluations.items())
+    ev = evs[0][1]
+    ref_k = ev.names.index(reference) if reference in ev.names else 0
     ref = ev.h2_open[ref_k]
     has_x = np.all(np.isfinite(ev.x))
     xs = ev.x if has_x else np.arange(len(ev.names), dtype=float)
@@ -535,19 +558,27 @@ def _plot_h2(ev: FlowEvaluation, path: Path) -> None:
         o = np.argsort(xs[sel])
         ax.plot(xs[sel][o], ev.h2_open[sel][o] / ref, "k" + style, ms=5, lw=1.2,
                 label=f"without control ({lab})")  # fmt: skip
-        if ev.stable is not False:
-            ax.plot(xs[sel][o], ev.h2_closed[sel][o] / ref, "C3" + style, ms=5, lw=1.2,
-                    label=f"with control ({lab})")  # fmt: skip
+        for i, (name, e) in enumerate(evs):
+            if e.stable is False:
+                continue
+            who = f"with {name}" if name else "with control"
+            tag = "" if e.meaningful else f", {e.verdict()}"
+            ax.plot(xs[sel][o], e.h2_closed[sel][o] / ref, f"C{(3 + i) % 10}" + style, ms=5,
+                    lw=1.2, label=f"{who} ({lab}{tag})")  # fmt: skip
     ax.set_yscale("log")
-    ax.set_xlabel("x [delta0*]" if has_x else "output index")
+    ax.set_xlabel(x_label if has_x else "output index")
     ax.set_ylabel(f"local H2 / uncontrolled H2 at {ev.names[ref_k]}")
-    tag = "" if ev.meaningful else f" ({ev.verdict()})"
+    if len(evs) == 1:
+        tag = "" if ev.meaningful else f" ({ev.verdict()})"
+    else:
+        tag = "".join(f", {n}: {e.verdict()}" for n, e in evs)
     ax.set_title(f"local H2 norm along x, {ev.setup} (y = {ev.y}){tag}", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return path
 
 
 def _plot_map(ev: FlowEvaluation, path: Path) -> None:
@@ -664,3 +695,54 @@ def evaluate_file(
         flow_blocks(resp, setup), K, setup, noise_rms, noise_band, plant_unstable,
         **nyquist_options,
     )  # fmt: skip
+
+
+def save_responses(
+    path: str | Path,
+    omegas,
+    T,
+    outputs: list[str],
+    inputs: list[str],
+    probe_x=None,
+    sensor_x: dict[str, float] | None = None,
+    case: str = "",
+    profile: str = "",
+) -> Path:
+    """Write frequency-response data in the format of the sweep's ``responses.npz``
+    (:func:`mackopt.flow.sweep.assemble`, read by :func:`~mackopt.flow.sweep.load_responses`),
+    for data that does not come from a sweep (another solver, an experiment, a benchmark
+    model such as the Ginzburg-Landau one dressed as a flow).
+
+    ``omegas``: ``>= 0``, strictly increasing [rad per time unit; ``U_inf/delta0*`` for the
+    flow]; ``T``: ``(n_omega, n_out, n_in)``, ``T(i omega)`` of the real model (perturbations
+    ``~ exp(i omega t)``); ``outputs``: the row names (``y_ff``, ``y_fb``, performance
+    sensors, ``probe<k>``, the probes last and numbered from 0), ``inputs``: ``w`` and ``u``;
+    ``probe_x``: the probes' positions; ``sensor_x``: the named sensors' positions. The
+    ``fingerprint`` is the sha256 of the grid, the data and the names. Returns ``path``.
+    """
+    import hashlib
+
+    om = np.asarray(omegas, dtype=float).ravel()
+    T = np.asarray(T, dtype=complex)
+    outs, ins = [str(s) for s in outputs], [str(s) for s in inputs]
+    if T.shape != (om.size, len(outs), len(ins)):
+        raise FlowError(
+            f"T has shape {T.shape}, expected (n_omega, n_out, n_in) = "
+            f"({om.size}, {len(outs)}, {len(ins)})"
+        )
+    if om.size < 2 or not np.all(np.isfinite(om)) or om[0] < 0 or np.any(np.diff(om) <= 0):
+        raise FlowError("omegas must be >= 2 finite frequencies, >= 0 and strictly increasing")
+    px = np.asarray([] if probe_x is None else probe_x, dtype=float).ravel()
+    sx = dict(sensor_x or {})
+    h = hashlib.sha256()
+    for a in (om, T, np.array(outs), np.array(ins), px):
+        h.update(np.ascontiguousarray(a).tobytes())
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(
+        path, omegas=om, T=T, outputs=np.array(outs), inputs=np.array(ins), probe_x=px,
+        case=str(case), profile=str(profile), fingerprint=h.hexdigest(),
+        sensor_names=np.array(list(sx), dtype=str),
+        sensor_x=np.array([float(v) for v in sx.values()], dtype=float),
+    )  # fmt: skip
+    return path

@@ -82,7 +82,9 @@ _INITIAL_KEYS = ("A", "B", "C", "D", "theta", "Kp", "Ki", "Kd", "N")
 _SETUPS = ("feedback", "feedforward")
 _FULL_MODEL_KINDS = ("ginzburg-landau", "frequency-data")
 _GL_FLOAT_KEYS = ("U", "c_u", "c_d", "mu0", "mu2", "b", "sigma", "x_w", "x_u", "x_y")
-_FULL_MODEL_KEYS = ("kind", "setup", "path", "n", "x_z", "sensors", *_GL_FLOAT_KEYS)
+_GL_KEYS = ("n", "x_z", "sensors", *_GL_FLOAT_KEYS)
+_FRD_KEYS = ("path", "plant_unstable")
+_FULL_MODEL_KEYS = ("kind", "setup", *_FRD_KEYS, *_GL_KEYS)
 
 
 class ProblemError(ValueError):
@@ -120,15 +122,20 @@ class FullModelSpec:
     """The ``[full_model]`` table: the full linear model a design is evaluated on.
 
     ``kind``: ``"ginzburg-landau"`` (:class:`mackopt.flow.ginzburg_landau.GinzburgLandau`,
-    built from ``config``, a validated ``GLConfig``) or ``"frequency-data"`` (reserved for
-    the compressible solver's frequency responses, not available yet). ``setup``: the
-    evaluation set-up (``feedback`` or ``feedforward``; default: the ROM set's).
+    built from ``config``, a validated ``GLConfig``) or ``"frequency-data"`` (a
+    ``responses.npz`` of ``mackopt flow responses`` at ``path``, loaded and checked against
+    the ROM set into ``responses``, a :func:`mackopt.flow.sweep.load_responses` dict;
+    ``plant_unstable``: the unstable poles of the model the data come from, 0 for a globally
+    stable flow). ``setup``: the evaluation set-up (``feedback`` or ``feedforward``; default:
+    the ROM set's).
     """
 
     kind: str
     setup: str
     config: Any = None
     path: Path | None = None
+    responses: dict | None = field(default=None, repr=False)
+    plant_unstable: int = 0
 
 
 @dataclass
@@ -849,13 +856,10 @@ def _load_full_model(ctx: _Ctx, data: Mapping) -> FullModelSpec | None:
             "the full model is evaluated in the design's set-up",
         )
     if kind == "frequency-data":
-        raise ctx.error(
-            f"{where}.kind",
-            "'frequency-data' (frequency responses of the compressible solver) is not "
-            'available yet; use kind = "ginzburg-landau" or leave [full_model] out',
-        )
-    if "path" in t:
-        raise ctx.error(f"{where}.path", "only used with kind = 'frequency-data'")
+        return _load_frequency_data(ctx, t, setup, where)
+    for key in _FRD_KEYS:
+        if key in t:
+            raise ctx.error(f"{where}.{key}", "only used with kind = 'frequency-data'")
     from ..flow.gas import FlowError
     from ..flow.ginzburg_landau import GLConfig
 
@@ -895,6 +899,99 @@ def _load_full_model(ctx: _Ctx, data: Mapping) -> FullModelSpec | None:
             f"set's {missing} are not among them (give x_z and sensors to match)",
         )
     return FullModelSpec(kind=kind, setup=setup, config=config)
+
+
+def _romset_positions(rs: Any) -> dict[str, float]:
+    """Sensor -> position from a ROM set's meta (``ginzburg_landau.x_z`` or
+    ``sensor_positions``, one per sensor of the set); empty when it has none."""
+    meta = rs.meta
+    gl = meta.get("ginzburg_landau")
+    xs = gl.get("x_z") if isinstance(gl, dict) else None
+    if xs is None:
+        xs = meta.get("sensor_positions")
+    if xs is None or len(xs) != len(rs.sensors):
+        return {}
+    return {s: float(v) for s, v in zip(rs.sensors, xs, strict=True)}
+
+
+def _load_frequency_data(ctx: _Ctx, t: Mapping, setup: str, where: str) -> FullModelSpec:
+    """``[full_model] kind = "frequency-data"``: load ``path`` (a ``responses.npz``) and check
+    it against the problem's ROM set: the set-up's measurement, the actuator, the
+    performance sensors (names, and positions when both know them), the frequency grid."""
+    from ..flow.evaluate import MEASUREMENTS, flow_blocks
+    from ..flow.gas import FlowError
+    from ..flow.sweep import load_responses
+
+    gl_keys = [k for k in t if k in _GL_KEYS]
+    if gl_keys:
+        raise ctx.error(f"{where}.{gl_keys[0]}", "only used with kind = 'ginzburg-landau'")
+    if "path" not in t:
+        raise ctx.error(
+            f"{where}.path",
+            "required for kind = 'frequency-data': a responses.npz of `mackopt flow responses`",
+        )
+    key = f"{where}.path"
+    path = ctx.resolve(_get_str(ctx, t, "path", where)).resolve()
+    plant_unstable = _get_int(ctx, t, "plant_unstable", where, 0, minimum=0)
+    if not path.exists():
+        raise ctx.error(
+            key, f"responses file {path} does not exist (write it with `mackopt flow responses`)"
+        )
+    try:
+        resp = load_responses(path)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is reported the same way
+        raise ctx.error(
+            key, f"cannot load {path}: not a responses.npz of `mackopt flow responses` ({exc})"
+        ) from None
+    for name in ("omegas", "T", "outputs", "inputs"):
+        if name not in resp:
+            raise ctx.error(key, f"{path} has no {name!r}: not a responses.npz of the sweep")
+    om = np.asarray(resp["omegas"], dtype=float).ravel()
+    if om.size < 2 or not np.all(np.isfinite(om)) or om[0] < 0 or np.any(np.diff(om) <= 0):
+        raise ctx.error(
+            key, f"{path}: the frequencies must be >= 2, finite, >= 0 and strictly increasing"
+        )
+    y = MEASUREMENTS[setup]
+    outs = list(resp["outputs"])
+    if y not in outs:
+        raise ctx.error(
+            key,
+            f"{path} has no measurement {y!r} for the {setup} set-up (outputs: "
+            f"{', '.join(o for o in outs if not o.startswith('probe'))}"
+            f"{' and probes' if any(o.startswith('probe') for o in outs) else ''})",
+        )
+    try:
+        fb = flow_blocks(resp, setup)
+    except (FlowError, ValueError) as exc:
+        raise ctx.error(key, f"{path}: {exc}") from None
+    if not np.all(np.isfinite(fb.Tzw)) or not np.all(np.isfinite(fb.Tyw)):
+        raise ctx.error(key, f"{path}: the responses have non-finite entries")
+    if fb.Tyw.shape[1] != 1 or fb.Tzu.shape[2] != 1:
+        raise ctx.error(key, f"{path}: one measurement and one actuator 'u' expected")
+    named = [s for k, s in enumerate(fb.names) if not fb.is_probe[k]]
+    missing = [s for s in ctx.romset.sensors if s not in named]
+    if missing:
+        n_probes = int(fb.is_probe.sum())
+        raise ctx.error(
+            key,
+            f"{path} has the performance sensors {named}"
+            + (f" (and {n_probes} probes)" if n_probes else "")
+            + f"; the ROM set's {missing} are not among them (the data must hold every "
+            "sensor of the problem, under the ROM set's names)",
+        )
+    rom_x = _romset_positions(ctx.romset_all)
+    for s in ctx.romset.sensors:
+        xd = float(fb.x[fb.names.index(s)])
+        if s in rom_x and np.isfinite(xd) and abs(xd - rom_x[s]) > 1e-6 * (1 + abs(rom_x[s])):
+            raise ctx.error(
+                key,
+                f"sensor {s!r} is at x = {rom_x[s]:.6g} in the ROM set but at x = {xd:.6g} in "
+                f"{path} (sensor_x): not the same sensor",
+            )
+    return FullModelSpec(
+        kind="frequency-data", setup=setup, path=path, responses=resp,
+        plant_unstable=int(plant_unstable),
+    )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- entry points
