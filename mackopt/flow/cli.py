@@ -302,6 +302,20 @@ def _omega_list(text: str) -> list[float]:
         ) from None
 
 
+def _stride_arg(text: str) -> tuple[int, int]:
+    try:
+        v = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        v = []
+    if len(v) == 1:
+        v = v * 2
+    if len(v) != 2 or min(v) < 1:
+        raise argparse.ArgumentTypeError(
+            f"--field-stride expects K or KX,KY (integers >= 1), got {text!r}"
+        )
+    return v[0], v[1]
+
+
 def add_flow(sub: Any) -> None:
     p = sub.add_parser(
         "flow",
@@ -319,7 +333,11 @@ def add_flow(sub: Any) -> None:
             "u = K y positive feedback) closed on the responses (--responses, default "
             "DIR/responses/responses.npz) by algebra: Nyquist stability, T^c at every probe, "
             "local H2 and peak along x, N-factor saving, S, KS, PSDs of y and u; "
-            "DIR/evaluate/NAME-SETUP/evaluate.json and PNGs. omega in U_inf/delta0* (= F)."
+            "DIR/evaluate/NAME-SETUP/evaluate.json and PNGs. --fields: responses also store "
+            "the primitive perturbation fields (rho', u', v', T') of the responses to w and u "
+            "(DIR/responses/freq/q_*.npz, every --field-stride-th point); evaluate adds the "
+            "r.m.s. fields without/with control (fields.json, rms_max_y.png, u_rms_map.png). "
+            "omega in U_inf/delta0* (= F)."
         ),
     )
     p.add_argument("action", choices=("base", "responses", "resolvent", "evaluate"),
@@ -360,6 +378,13 @@ def add_flow(sub: Any) -> None:
     p.add_argument("--plant-unstable", type=int, default=0,
                    help="evaluate: unstable poles of the flow model (default 0: globally "
                    "stable)")  # fmt: skip
+    p.add_argument("--fields", action="store_true",
+                   help="responses: also store the primitive perturbation fields of the "
+                   "responses (about 2 MB per frequency on the coarse profile); evaluate: "
+                   "r.m.s. fields u'_rms, T'_rms without and with control from them")  # fmt: skip
+    p.add_argument("--field-stride", type=_stride_arg, default=(1, 1), metavar="K[,KY]",
+                   help="responses --fields: keep every K-th point in x (and KY-th in y; "
+                   "default K) of the field (default 1)")  # fmt: skip
     p.add_argument("--U-change", dest="u_change", type=float, default=0.0, metavar="PCT",
                    help="base/responses: off-design free-stream velocity change in percent "
                    "(same T, sensors and actuator at the same physical positions; responses "
@@ -430,6 +455,8 @@ def _flow(args: argparse.Namespace) -> int:
         )  # fmt: skip
         if not omegas or any(not (w > 0 and np.isfinite(w)) for w in omegas):
             raise FlowError(f"frequencies omega must be positive, got {omegas}")
+    if args.fields and args.action not in ("responses", "evaluate"):
+        raise FlowError(f"--fields applies to 'responses' and 'evaluate', not {args.action!r}")
     if args.action == "resolvent" and args.k < 1:
         raise FlowError(f"--k must be >= 1, got {args.k}")
     op, z, summary = _base_flow(args, out, log)
@@ -442,13 +469,15 @@ def _flow(args: argparse.Namespace) -> int:
         from .sweep import build_model, run_sweep
 
         t0 = time.perf_counter()
-        model = build_model(op, z, args.probes, time_scale=tscale)
+        model = build_model(op, z, args.probes, time_scale=tscale, fields=args.fields,
+                            field_stride=args.field_stride)  # fmt: skip
         if tscale != 1.0:
             log(f"off-design case {case.name}: A and B scaled by U'/U = {tscale:.6g} "
                 "(nominal time unit)")  # fmt: skip
         log(f"model: n = {model.A.shape[0]}, A nnz = {model.A.nnz}, built in "
             f"{time.perf_counter() - t0:.1f} s")  # fmt: skip
-        info = run_sweep(model, omegas, out / "responses", jobs=args.jobs, log=log)
+        info = run_sweep(model, omegas, out / "responses", jobs=args.jobs, log=log,
+                         fields=args.fields)  # fmt: skip
         doc = {"base": summary, "sweep": info, "outputs": model.outputs, "inputs": model.inputs}
     if args.json:
         json.dump(doc, sys.stdout, default=float)
@@ -609,7 +638,8 @@ def _flow_resolvent(args, op, z, omegas, out: Path, log) -> dict:
 
 def _flow_evaluate(args, out: Path, log) -> int:
     """``flow evaluate``: a controller closed on ``responses.npz`` by algebra
-    (:mod:`mackopt.flow.evaluate`)."""
+    (:mod:`mackopt.flow.evaluate`); with ``--fields`` also the r.m.s. fields
+    (:mod:`mackopt.flow.fields`) from the field responses stored next to it."""
     from .evaluate import evaluate_file, write_evaluation
     from .gas import FlowError
 
@@ -620,20 +650,44 @@ def _flow_evaluate(args, out: Path, log) -> int:
         raise FlowError(f"--plant-unstable must be >= 0, got {args.plant_unstable}")
     resp = args.responses if args.responses is not None else out / "responses" / "responses.npz"
     log(f"evaluate: controller {args.controller}, {args.setup} set-up, responses {resp}")
-    ev = evaluate_file(resp, args.controller, args.setup, args.noise_rms, args.noise_band,
-                       args.plant_unstable)  # fmt: skip
+    fe = None
+    if args.fields:
+        from .fields import evaluate_fields_file
+
+        ev, fe = evaluate_fields_file(resp, args.controller, args.setup, args.noise_rms,
+                                      args.noise_band, args.plant_unstable)  # fmt: skip
+    else:
+        ev = evaluate_file(resp, args.controller, args.setup, args.noise_rms, args.noise_band,
+                           args.plant_unstable)  # fmt: skip
     if ev.profile and ev.profile != args.profile:
         log(f"  note: the responses are of profile {ev.profile!r} (--profile {args.profile})")
     dest = out / "evaluate" / f"{args.controller.stem}-{args.setup}"
-    doc = write_evaluation(ev, dest, extra={
-        "controller_file": str(args.controller), "responses_file": str(resp),
-        "out_dir": str(dest),
-    })  # fmt: skip
+    extra = {"controller_file": str(args.controller), "responses_file": str(resp),
+             "out_dir": str(dest)}  # fmt: skip
+    if fe is not None:
+        from .fields import write_fields
+
+        fdoc = write_fields(fe, dest, extra={"controller_file": str(args.controller)})
+        extra["fields"] = {
+            "files": fdoc["files"], "band": fdoc["band"], "grid": {
+                k: v for k, v in fdoc["grid"].items() if k != "x"},
+            **{f"{v}_peak_open": fdoc["variables"][v]["peak_open"] for v in ("u", "T")
+               if v in fdoc["variables"]},
+            **{f"{v}_peak_closed": fdoc["variables"][v].get("peak_closed") for v in ("u", "T")
+               if v in fdoc["variables"]},
+        }  # fmt: skip
+    doc = write_evaluation(ev, dest, extra=extra)
     log(f"  {ev.verdict()}; files in {dest}/")
     if args.json:
         json.dump(doc, sys.stdout)
         sys.stdout.write("\n")
     else:
         print(ev.summary())
+        if fe is not None:
+            f = extra["fields"]
+            print(f"  fields ({f['grid']['n_x']} x {f['grid']['n_y']} points, band F in "
+                  f"[{f['band'][0]:.4g}, {f['band'][1]:.4g}]): max u'_rms "
+                  f"{f.get('u_peak_open', float('nan')):.4g} without control -> "
+                  f"{f.get('u_peak_closed') or float('nan'):.4g} with control")  # fmt: skip
         print(f"files in {dest}/")
     return {True: 0, False: 1, None: 3}[ev.stable]

@@ -78,6 +78,7 @@ __all__ = [
     "write_evaluation",
     "plot_h2_along_x",
     "save_responses",
+    "noise_psd",
 ]
 
 MEASUREMENTS = {"feedback": "y_fb", "feedforward": "y_ff"}
@@ -246,6 +247,16 @@ def flow_blocks(
 
 
 # ---------------------------------------------------------------------------- evaluation
+def noise_psd(omegas, noise_rms: float, noise_band: float) -> tuple[float, np.ndarray]:
+    """PSD of white sensor noise of r.m.s. ``noise_rms`` band-limited to ``|omega| <=
+    noise_band``: two-sided, per rad/s, ``Phi_n = pi noise_rms^2 / noise_band`` (so that
+    ``(1/pi) int_0^band Phi_n d omega = noise_rms^2``); returns ``Phi_n`` and its values on
+    ``omegas`` (0 outside the band)."""
+    om = np.asarray(omegas, dtype=float)
+    phi_n = np.pi * float(noise_rms) ** 2 / float(noise_band)
+    return phi_n, phi_n * (om <= noise_band * (1 + 1e-12)).astype(float)
+
+
 @dataclass
 class FlowEvaluation:
     """Outcome of :func:`evaluate_responses` (module docstring for the definitions).
@@ -473,9 +484,7 @@ def evaluate_responses(
     if stable is False:
         hic, fic, dN = (np.full_like(hio, nan) for _ in range(3))
     # PSDs (two-sided, per rad/s), band-limited white sensor noise
-    phi_n = np.pi * noise_rms**2 / band
-    in_band = (om <= band * (1 + 1e-12)).astype(float)
-    Pn = phi_n * in_band
+    phi_n, Pn = noise_psd(om, noise_rms, band)
     S, KS = fr.S, fr.KS
     sq = lambda M: np.sum(np.abs(M) ** 2, axis=2)[:, 0]  # noqa: E731  first row, all columns
     psd = {

@@ -9,12 +9,24 @@ Directory layout of ``out``::
     meta.json          fingerprint (sha256 of A, B, C, names, case, profile) and the names
     model.npz          A, B, C read once by each worker process (deleted when complete)
     freq/w_<omega>.npz one frequency: omega, T (n_out, n_in), fingerprint, time_s
+    freq/q_<omega>.npz with ``fields=True`` only: the primitive perturbation fields of the
+                       responses to every input, q (n_x, n_y, n_vars, n_in) complex,
+                       fingerprint (of the field map), model_fingerprint, time_s
     responses.npz      omegas, T (n_omega, n_out, n_in), outputs, inputs, probe_x, case,
                        profile, fingerprint
+    fields.npz         with fields only: the index of the field files (omegas, files, x, y,
+                       variables, inputs, stride, fingerprints); the fields themselves stay in
+                       freq/ and are read one frequency at a time (:mod:`mackopt.flow.fields`)
 
 A rerun with the same model skips the frequencies already present; a different fingerprint
-in the same directory raises :class:`FlowError`. Frequencies ``omega`` in ``U_inf/delta0*``
-(= the paper's F), layout of T as in :func:`mackopt.flow.responses.frequency_response`.
+in the same directory raises :class:`FlowError`. With ``fields=True`` a frequency counts as
+present only when its field file is there too (one LU gives both; a sweep first run without
+fields is completed by rerunning with fields, T files of the same model are rewritten with
+identical values). The field map (:class:`FieldMap`: which points, which variables, the
+stride) has its own fingerprint, sha256 of the model fingerprint and the map, kept in
+``meta.json`` and in every field file; another map in the same directory is an error.
+Frequencies ``omega`` in ``U_inf/delta0*`` (= the paper's F), layout of T as in
+:func:`mackopt.flow.responses.frequency_response`.
 """
 
 from __future__ import annotations
@@ -43,6 +55,8 @@ from .gas import FlowError
 from .responses import frequency_response
 
 __all__ = [
+    "FieldMap",
+    "field_map",
     "SweepModel",
     "build_model",
     "probe_positions",
@@ -56,6 +70,86 @@ RESPONSES = "responses.npz"
 META = "meta.json"
 MODEL = "model.npz"
 FREQ_DIR = "freq"
+FIELDS = "fields.npz"
+PRIMITIVES = ("rho", "u", "v", "T")
+
+
+@dataclass
+class FieldMap:
+    """A linear map ``F`` from the model's unknowns to perturbation fields on a tensor
+    sub-grid: row ``(ix * n_y + iy) * n_vars + v`` of ``F`` (n_x n_y n_vars x n) gives
+    variable ``variables[v]`` at the point ``(x[ix], y[iy])`` [delta0*]. For the flow model
+    (:func:`field_map`) the variables are the primitive perturbations ``rho', u', v', T'``
+    in free-stream units (``rho_inf``, ``U_inf``, ``T_inf``); ``i``, ``j``: the mesh indices of
+    the sub-grid, ``stride``: every ``stride[0]``-th mesh column and ``stride[1]``-th row.
+    Any linear map of the state may be used (a benchmark model dressed as a field sweep)."""
+
+    F: sp.spmatrix
+    x: np.ndarray
+    y: np.ndarray
+    variables: list[str]
+    i: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    j: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    stride: tuple[int, int] = (1, 1)
+
+    def __post_init__(self) -> None:
+        self.F = sp.csr_matrix(self.F)
+        self.x = np.asarray(self.x, dtype=float).ravel()
+        self.y = np.asarray(self.y, dtype=float).ravel()
+        self.variables = [str(v) for v in self.variables]
+        self.i = np.asarray(self.i, dtype=np.int64).ravel()
+        self.j = np.asarray(self.j, dtype=np.int64).ravel()
+        self.stride = (int(self.stride[0]), int(self.stride[1]))
+        if self.F.shape[0] != self.x.size * self.y.size * len(self.variables):
+            raise FlowError(
+                f"the field map has {self.F.shape[0]} rows, expected n_x n_y n_vars = "
+                f"{self.x.size} x {self.y.size} x {len(self.variables)}"
+            )
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """``(n_x, n_y, n_vars)`` of one field response to one input."""
+        return self.x.size, self.y.size, len(self.variables)
+
+    def fingerprint(self, model_fingerprint: str) -> str:
+        """sha256 of the model fingerprint, the CSR arrays of ``F``, the grid and names."""
+        h = hashlib.sha256(model_fingerprint.encode())
+        F = self.F.copy()
+        F.sort_indices()
+        for a in (F.indptr, F.indices, F.data, self.x, self.y, self.i, self.j):
+            h.update(np.ascontiguousarray(a).tobytes())
+        h.update(json.dumps([self.variables, list(self.stride), list(F.shape)]).encode())
+        return h.hexdigest()
+
+
+def _stride(stride: int | Sequence[int]) -> tuple[int, int]:
+    st = (int(stride), int(stride)) if np.ndim(stride) == 0 else tuple(int(s) for s in stride)
+    if len(st) != 2 or min(st) < 1:
+        raise FlowError(f"the field stride must be one or two integers >= 1, got {stride!r}")
+    return st[0], st[1]
+
+
+def field_map(op, z: np.ndarray, stride: int | Sequence[int] = 1) -> FieldMap:
+    """:class:`FieldMap` of the primitive perturbations ``(rho', u', v', T')`` of the flow
+    operator ``op`` at the base state ``z`` (unknown vector): the rows of
+    :func:`mackopt.flow.resolvent.conservative_to_primitive` at the points with all four
+    unknowns (mesh columns ``i >= 1``, rows ``1 <= j <= ny - 2``: the prescribed inlet and
+    top carry no perturbation, and the wall row is left out, where ``u' = v' = 0`` and
+    ``T'``/``rho'`` are eliminated or a single unknown), every ``stride``-th point in x and
+    in y (an int for both, or ``(kx, ky)``), starting at ``i = 1``, ``j = 1``."""
+    from .resolvent import conservative_to_primitive
+
+    kx, ky = _stride(stride)
+    J = conservative_to_primitive(op, op.full_state(np.real(z)))
+    slot = -np.ones(op.nx * op.ny * 4, dtype=np.int64)
+    slot[op.idx] = np.arange(op.n)
+    i = np.arange(1, op.nx, kx)
+    j = np.arange(1, op.ny - 1, ky)
+    flat = (i[:, None, None] * op.ny + j[None, :, None]) * 4 + np.arange(4)[None, None, :]
+    rows = slot[flat.ravel()]
+    if np.any(rows < 0):  # pragma: no cover - interior points hold all four unknowns
+        raise FlowError("a field point without its four unknowns")
+    return FieldMap(J[rows], op.mesh.x[i], op.mesh.y[j], list(PRIMITIVES), i, j, (kx, ky))
 
 
 @dataclass
@@ -73,6 +167,7 @@ class SweepModel:
     case: str = "paper"
     profile: str = ""
     sensor_x: dict[str, float] = field(default_factory=dict)
+    fields: FieldMap | None = None
 
     def __post_init__(self) -> None:
         self.A = sp.csc_matrix(self.A)
@@ -84,6 +179,8 @@ class SweepModel:
             raise FlowError(f"C has {self.C.shape[1]} columns, A has {n} rows")
         if len(self.inputs) != self.B.shape[1] or len(self.outputs) != self.C.shape[0]:
             raise FlowError("input/output names do not match the columns of B / rows of C")
+        if self.fields is not None and self.fields.F.shape[1] != n:
+            raise FlowError(f"the field map has {self.fields.F.shape[1]} columns, A has {n} rows")
 
     def fingerprint(self) -> str:
         """sha256 of the matrices (CSC/CSR arrays), the names, case and profile."""
@@ -98,12 +195,18 @@ class SweepModel:
                              self.profile, self.sensor_x]).encode())  # fmt: skip
         return h.hexdigest()
 
-    def save(self, path: Path) -> None:
+    def save(self, path: Path, fields: bool = False) -> None:
+        """A, B, C (and the field map's F with ``fields``) for the worker processes."""
         A, C = self.A, self.C
+        extra = {}
+        if fields and self.fields is not None:
+            F = self.fields.F
+            extra = dict(F_data=F.data, F_indices=F.indices, F_indptr=F.indptr, F_shape=F.shape)
         tmp = Path(str(path) + ".tmp.npz")
         np.savez(
             tmp, A_data=A.data, A_indices=A.indices, A_indptr=A.indptr, A_shape=A.shape,
             B=self.B, C_data=C.data, C_indices=C.indices, C_indptr=C.indptr, C_shape=C.shape,
+            **extra,
         )  # fmt: skip
         os.replace(tmp, path)
 
@@ -113,7 +216,11 @@ def _load_matrices(path: str | Path):
         A = sp.csc_matrix((d["A_data"], d["A_indices"], d["A_indptr"]), shape=tuple(d["A_shape"]))
         C = sp.csr_matrix((d["C_data"], d["C_indices"], d["C_indptr"]), shape=tuple(d["C_shape"]))
         B = d["B"]
-    return A, B, C
+        F = None
+        if "F_data" in d.files:
+            F = sp.csr_matrix((d["F_data"], d["F_indices"], d["F_indptr"]),
+                              shape=tuple(d["F_shape"]))  # fmt: skip
+    return A, B, C, F
 
 
 def probe_positions(x: np.ndarray, n: int, x_end: float | None = None) -> np.ndarray:
@@ -131,7 +238,7 @@ def build_model(
     op, z: np.ndarray, probes: int | Sequence[float] = 0, *,
     inputs: dict[str, GaussianForcing] | None = None,
     sensors: dict[str, float] | None = None, profile: str | None = None,
-    time_scale: float = 1.0,
+    time_scale: float = 1.0, fields: bool = False, field_stride: int | Sequence[int] = 1,
 ) -> SweepModel:  # fmt: skip
     """The model at the base state ``z`` of the operator ``op``: A = exact Jacobian, B from
     :func:`~mackopt.flow.forcing.forcing_vector` of ``inputs`` (default w = B_w, u = B_u),
@@ -139,7 +246,8 @@ def build_model(
     paper's y_ff, y_fb, z1..z6) followed by ``probes`` wall probes (a number: equispaced up to
     the end of the useful domain; or the positions). ``time_scale``: A and B multiplied by
     it (an off-design operator expressed in the nominal time unit,
-    :func:`~mackopt.flow.nfactor.time_scale`)."""
+    :func:`~mackopt.flow.nfactor.time_scale`). ``fields``: attach the :class:`FieldMap`
+    of :func:`field_map` (every ``field_stride``-th point) for ``run_sweep(..., fields=True)``."""
     if not (np.isfinite(time_scale) and time_scale > 0):
         raise FlowError(f"time_scale must be positive, got {time_scale!r}")
     inputs = {"w": PAPER_BW, "u": PAPER_BU} if inputs is None else inputs
@@ -158,7 +266,8 @@ def build_model(
         names, C = names + [f"probe{k}" for k in range(px.size)], sp.vstack([C, Cp])
     prof = op.mesh.config.name if profile is None else profile
     sx = {k: float(v) for k, v in sensors.items()}
-    return SweepModel(A, B, C, list(inputs), names, px, op.case.name, prof, sx)
+    fm = field_map(op, z, field_stride) if fields else None
+    return SweepModel(A, B, C, list(inputs), names, px, op.case.name, prof, sx, fm)
 
 
 # ---------------------------------------------------------------------------- workers
@@ -166,19 +275,29 @@ def build_model(
 _CACHE: dict[str, tuple] = {}
 
 
+def _solve(A, B, C, F, omega: float, ordering: str, solver: str | None):
+    """``T = C X`` and (with a field map ``F``) ``F X`` of ``X = (i omega I - A)^-1 B``: one
+    LU, the field rows stacked under C."""
+    if F is None:
+        return frequency_response(A, B, C, [omega], ordering=ordering, solver=solver)[0], None
+    n_out = C.shape[0]
+    TQ = frequency_response(A, B, sp.vstack([C, F]).tocsr(), [omega], ordering, solver)[0]
+    return TQ[:n_out], TQ[n_out:]
+
+
 def _worker(model_path: str, omega: float, ordering: str, solver: str | None):
     """One frequency in a worker process: the matrices are read once per process."""
     if model_path not in _CACHE:
         _CACHE.clear()
         _CACHE[model_path] = _load_matrices(model_path)
-    A, B, C = _CACHE[model_path]
+    A, B, C, F = _CACHE[model_path]
     t0 = time.perf_counter()
-    T = frequency_response(A, B, C, [omega], ordering=ordering, solver=solver)[0]
-    return omega, T, time.perf_counter() - t0
+    T, Q = _solve(A, B, C, F, omega, ordering, solver)
+    return omega, T, Q, time.perf_counter() - t0
 
 
-def _freq_name(omega: float) -> str:
-    return f"w_{omega:.12e}.npz"
+def _freq_name(omega: float, prefix: str = "w") -> str:
+    return f"{prefix}_{omega:.12e}.npz"
 
 
 def _check_omegas(omegas) -> np.ndarray:
@@ -196,6 +315,36 @@ def _meta(model: SweepModel, fp: str) -> dict:
         "inputs": model.inputs, "outputs": model.outputs, "probe_x": model.probe_x.tolist(),
         "sensor_x": model.sensor_x, "n": int(model.A.shape[0]),
     }  # fmt: skip
+
+
+def _fields_meta(fm: FieldMap, ffp: str) -> dict:
+    return {
+        "fingerprint": ffp, "variables": fm.variables, "shape": list(fm.shape),
+        "stride": list(fm.stride), "x_range": [float(fm.x.min()), float(fm.x.max())],
+        "y_range": [float(fm.y.min()), float(fm.y.max())], "x": fm.x.tolist(),
+        "y": fm.y.tolist(), "i": fm.i.tolist(), "j": fm.j.tolist(),
+    }  # fmt: skip
+
+
+def _prepare_fields(model: SweepModel, out: Path, fp: str) -> str:
+    """Record the field map in ``meta.json`` or check it; returns its fingerprint."""
+    fm = model.fields
+    ffp = fm.fingerprint(fp)
+    meta_path = out / META
+    meta = json.loads(meta_path.read_text())
+    old = meta.get("fields")
+    if old is not None and old.get("fingerprint") != ffp:
+        raise FlowError(
+            f"{out} holds fields of another field map (stride {old.get('stride')}, shape "
+            f"{old.get('shape')}); this one has stride {list(fm.stride)}, shape "
+            f"{list(fm.shape)}: use another --out directory or the same stride"
+        )
+    if old is None:
+        meta["fields"] = _fields_meta(fm, ffp)
+        tmp = meta_path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(meta, indent=1))
+        os.replace(tmp, meta_path)
+    return ffp
 
 
 def _prepare(model: SweepModel, out: Path) -> str:
@@ -228,31 +377,66 @@ def _done(out: Path, fp: str) -> dict[float, Path]:
     return done
 
 
+def _done_fields(out: Path, ffp: str) -> dict[float, Path]:
+    done = {}
+    for f in sorted((out / FREQ_DIR).glob("q_*.npz")):
+        with np.load(f) as d:
+            if str(d["fingerprint"]) != ffp:
+                raise FlowError(f"{f} holds fields of another model or field map "
+                                "(fingerprint mismatch)")  # fmt: skip
+            done[float(d["omega"])] = f
+    return done
+
+
+def _has(done, w: float) -> bool:
+    return any(abs(w - d) <= 1e-12 * w for d in done)
+
+
 def run_sweep(
     model: SweepModel, omegas, out: str | Path, jobs: int = 1, *,
     log: Callable[[str], None] | None = print, ordering: str = "NATURAL",
-    solver: str | None = None,
+    solver: str | None = None, fields: bool = False,
 ) -> dict:  # fmt: skip
     """Sweep ``omegas`` into ``out`` (see the module doc), ``jobs`` worker processes (1: in
     this process), one log line per finished frequency; frequencies already in ``out`` are
-    skipped. Returns ``{"computed": [...], "skipped": [...], "time_s", "path"}`` with the
-    path of the assembled ``responses.npz``."""
+    skipped. ``fields``: also store the field responses ``F (i omega I - A)^-1 B`` of the
+    model's :class:`FieldMap` (``model.fields``), one ``freq/q_<omega>.npz`` per frequency
+    (complex128, ``n_x n_y n_vars n_in 16`` bytes: 2 MB per frequency on the coarse profile
+    with stride 1). Returns ``{"computed": [...], "skipped": [...], "time_s", "path"}`` with
+    the path of the assembled ``responses.npz`` (and ``"fields"``: the path of
+    ``fields.npz`` with ``fields``)."""
     if int(jobs) < 1:
         raise FlowError(f"jobs must be >= 1, got {jobs}")
     out = Path(out)
     om = _check_omegas(omegas)
+    if fields and model.fields is None:
+        raise FlowError(
+            "fields=True needs a model with a field map (build_model(..., fields=True) or "
+            "SweepModel(..., fields=FieldMap(...)))"
+        )
     fp = _prepare(model, out)
+    ffp = _prepare_fields(model, out, fp) if fields else None
     done = _done(out, fp)
-    todo = [w for w in om if not any(abs(w - d) <= 1e-12 * w for d in done)]
+    done_q = _done_fields(out, ffp) if fields else {}
+    todo = [w for w in om if not _has(done, w) or (fields and not _has(done_q, w))]
     skipped = [float(w) for w in om if w not in todo]
     say = log if log is not None else (lambda s: None)
     t0 = time.perf_counter()
+    fshape = model.fields.shape if fields else None
     say(f"sweep: {len(todo)} of {om.size} frequencies to compute ({len(skipped)} already in "
         f"{out}), n = {model.A.shape[0]}, {len(model.outputs)} outputs x {len(model.inputs)} "
-        f"inputs, jobs = {jobs}")  # fmt: skip
+        f"inputs, jobs = {jobs}"
+        + (f", fields {fshape[0]} x {fshape[1]} points x {fshape[2]} variables" if fields
+           else ""))  # fmt: skip
     computed: list[float] = []
 
-    def finish(w: float, T: np.ndarray, dt: float) -> None:
+    def finish(w: float, T: np.ndarray, Q: np.ndarray | None, dt: float) -> None:
+        if Q is not None:  # the field file first: a T file alone means "fields missing"
+            qpath = out / FREQ_DIR / _freq_name(w, "q")
+            tmp = qpath.with_suffix(".tmp.npz")
+            q = np.asarray(Q).reshape(*fshape, len(model.inputs))
+            np.savez(tmp, omega=w, q=q, fingerprint=ffp, model_fingerprint=fp, time_s=dt)
+            os.replace(tmp, qpath)
         path = out / FREQ_DIR / _freq_name(w)
         tmp = path.with_suffix(".tmp.npz")
         np.savez(tmp, omega=w, T=T, fingerprint=fp, time_s=dt)
@@ -263,13 +447,14 @@ def run_sweep(
 
     if todo:
         mpath = out / MODEL
+        F = model.fields.F if fields else None
         if int(jobs) == 1:
             for w in todo:
                 t1 = time.perf_counter()
-                T = frequency_response(model.A, model.B, model.C, [w], ordering, solver)[0]
-                finish(w, T, time.perf_counter() - t1)
+                T, Q = _solve(model.A, model.B, model.C, F, float(w), ordering, solver)
+                finish(w, T, Q, time.perf_counter() - t1)
         else:
-            model.save(mpath)
+            model.save(mpath, fields=fields)
             with ProcessPoolExecutor(max_workers=min(int(jobs), len(todo))) as pool:
                 futs = [pool.submit(_worker, str(mpath), float(w), ordering, solver)
                         for w in todo]  # fmt: skip
@@ -279,12 +464,16 @@ def run_sweep(
     path = assemble(out)
     dt = time.perf_counter() - t0
     say(f"sweep done in {dt:.1f} s: {path}")
-    return {"computed": computed, "skipped": skipped, "time_s": dt, "path": str(path)}
+    info = {"computed": computed, "skipped": skipped, "time_s": dt, "path": str(path)}
+    if fields:
+        info["fields"] = str(out / FIELDS)
+    return info
 
 
 def assemble(out: str | Path) -> Path:
     """Collect every per-frequency file of ``out`` into ``out/responses.npz`` (sorted by
-    omega); returns its path."""
+    omega), and, when the directory holds fields, their index ``out/fields.npz`` (the field
+    files stay where they are); returns the path of ``responses.npz``."""
     out = Path(out)
     meta = json.loads((out / META).read_text())
     done = _done(out, meta["fingerprint"])
@@ -303,6 +492,31 @@ def assemble(out: str | Path) -> Path:
         case=meta["case"], profile=meta["profile"], fingerprint=meta["fingerprint"],
         sensor_names=np.array(list(sx), dtype=str), sensor_x=np.array(list(sx.values()), float),
     )  # fmt: skip
+    fm = meta.get("fields")
+    if fm is not None:
+        _assemble_fields(out, meta, fm)
+    return path
+
+
+def _assemble_fields(out: Path, meta: dict, fm: dict) -> Path | None:
+    """``out/fields.npz``: the index of the field files (no field data)."""
+    done = _done_fields(out, fm["fingerprint"])
+    if not done:
+        return None
+    om = np.array(sorted(done))
+    with np.load(done[om[0]]) as d:
+        q_shape = d["q"].shape
+    path = out / FIELDS
+    tmp = Path(str(path) + ".tmp.npz")
+    np.savez(
+        tmp, omegas=om, files=np.array([done[w].name for w in om]), q_shape=np.array(q_shape),
+        variables=np.array(fm["variables"]), inputs=np.array(meta["inputs"]),
+        stride=np.array(fm["stride"]), fingerprint=fm["fingerprint"],
+        model_fingerprint=meta["fingerprint"], x=np.array(fm["x"], dtype=float),
+        y=np.array(fm["y"], dtype=float), i=np.array(fm["i"], dtype=np.int64),
+        j=np.array(fm["j"], dtype=np.int64),
+    )  # fmt: skip
+    os.replace(tmp, path)
     return path
 
 
