@@ -11,7 +11,11 @@ import control
 import numpy as np
 import pytest
 
-from mackopt.analysis.closedloop import evaluate_controller
+from mackopt.analysis.closedloop import (
+    evaluate_controller,
+    evaluate_frequency_response,
+    split_response,
+)
 from mackopt.analysis.margins import loop_margins
 from mackopt.cli import main
 from mackopt.flow.ginzburg_landau import GinzburgLandau, GLConfig
@@ -21,7 +25,7 @@ from mackopt.synthesis.verify import h2_norm, verify
 
 ROOT = Path(__file__).resolve().parent.parent
 PROBLEMS = ROOT / "problems"
-FIGURES = ("sensitivity.png", "h2.png", "controller_bode.png")
+FIGURES = ("sensitivity.png", "h2.png", "controller_bode.png", "noise_psd.png", "noise_along_x.png")
 
 
 @pytest.fixture(scope="module")
@@ -138,6 +142,57 @@ def test_compare_rejects_another_problem(runs, tmp_path, capsys):
     assert "cannot be compared" in err and "minimal" in err and "gl_feedback" in err
     assert main(["compare", str(gl), str(runs["feedback"] / "summary.json")]) == 2
     assert "not a result of `mackopt run`" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("setup", ["feedforward", "feedback"])
+def test_sensor_noise_on_the_state_space(runs, setup):
+    """[robustness] sensor_noise = 0.5, noise_band = 4 of the GL problems: result.json's
+    full-model numbers (exact band integrals, frequency-limited Gramians) against the
+    trapezoid rule on 2001 frequencies in [0, 4] of the 440-state model's response (modal,
+    ~1e-6) closed by the frequency-data algebra: the uncontrolled r.m.s. of y, the noise
+    r.m.s. (0.5 of it), u and z1 from w and from the noise; nominal values <= the full-band
+    H2 norms; the noise section of report.md."""
+    doc = _doc(runs[setup])
+    nd = doc["robustness"]["sensor_noise"]
+    assert nd["band"] == 4.0 and nd["band_source"] == "[robustness].noise_band"
+    assert nd["reference"] == "full model"
+    pf = load_problem_file(PROBLEMS / f"gl_{setup}.toml")
+    g = GinzburgLandau(pf.full_model.config)
+    om = np.linspace(0.0, 4.0, 2001)
+    Tzw, Tzu, Tyw, Tyu = split_response(g.frequency_response(om, "modal"))
+    trap = lambda p: np.trapezoid(p, om) / np.pi  # noqa: E731
+    y0 = np.sqrt(trap(np.abs(Tyw[:, 0, 0]) ** 2))
+    assert nd["y_open_rms"] == pytest.approx(y0, rel=1e-5)
+    sigma = nd["noise_rms"]
+    assert sigma == pytest.approx(0.5 * y0, rel=1e-5)
+    phi = np.pi * sigma**2 / 4.0
+    for label, c in (("structured", doc["controller"]), ("lqg", doc["lqg"]["controller"])):
+        e = nd["controllers"][label]["full"]
+        fr = evaluate_frequency_response(om, Tzw, Tzu, Tyw, Tyu, _K({"controller": c}), setup)
+        ks2 = np.abs(fr.KS[:, 0, 0]) ** 2
+        ref = {
+            "u_rms_noise": np.sqrt(phi * trap(ks2)),
+            "u_rms": np.sqrt(trap(ks2 * np.abs(Tyw[:, 0, 0]) ** 2)),
+            "z_noise": np.sqrt(phi * trap(np.abs(Tzu[:, 0, 0]) ** 2 * ks2)),
+            "z": np.sqrt(trap(np.abs(fr.T_closed[:, 0, 0]) ** 2)),
+        }
+        assert e["stable"] is True
+        assert e["u_rms_noise"] == pytest.approx(ref["u_rms_noise"], rel=1e-5)
+        assert e["u_rms"] == pytest.approx(ref["u_rms"], rel=1e-5)
+        assert e["z_rms_noise"]["z1"] == pytest.approx(ref["z_noise"], rel=1e-5)
+        assert e["z_rms"]["z1"] == pytest.approx(ref["z"], rel=1e-5)
+        full = doc["full_model"]["evaluation"] if label == "structured" else doc["lqg"]["full"]
+        assert e["z_rms"]["z1"] <= full["h2_closed"]["z1"]  # the band is part of the integral
+        assert e["z_rms_noisy"]["z1"] > e["z_rms"]["z1"]
+        prof = nd["profile"]
+        assert prof["x"] == doc["full_model"]["profile"]["x"]
+        assert np.all(np.array(prof[f"{label}_noisy"]) >= np.array(prof[label]))
+        print(
+            f"{setup} {label}: u r.m.s. {e['u_rms']:.4g} -> {e['u_rms_noisy']:.4g} with noise "
+            f"(sigma {sigma:.4g}); z1 {e['z_rms']['z1']:.4g} -> {e['z_rms_noisy']['z1']:.4g}"
+        )
+    text = (runs[setup] / "report.md").read_text()
+    assert "## Noisy estimation sensor" in text and "| LQG | full (ginzburg-landau) |" in text
 
 
 def test_run_resumes_without_lqg_and_full_model(runs, tmp_path, capsys):

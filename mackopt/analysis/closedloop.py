@@ -66,6 +66,9 @@ __all__ = [
     "h2_from_frequency_response",
     "split_response",
     "evaluate_frequency_response",
+    "band_h2_squares",
+    "NoiseEvaluation",
+    "evaluate_sensor_noise",
 ]
 
 _SETUPS = ("feedback", "feedforward")
@@ -540,5 +543,258 @@ def evaluate_frequency_response(
         stable=stable,
         stability=nyq,
         controller_unstable=None if k_rhp is None else int(k_rhp),
+        messages=msgs,
+    )
+
+
+# ---------------------------------------------------------------------------- sensor noise
+def _band_operator(A: np.ndarray, band: float) -> np.ndarray:
+    """``S_B = (1/2 pi) int_{-B}^{B} (i omega I - A)^-1 d omega = (1/pi) Im logm(i B I - A)``
+    (real for a real, stable ``A``; principal logarithm, ``i B I - A`` has its eigenvalues in
+    the right half plane)."""
+    import scipy.linalg as sla
+
+    n = A.shape[0]
+    L = sla.logm(1j * band * np.eye(n) - A)
+    return np.asarray(L).imag / np.pi
+
+
+def _band_rows(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, SB: np.ndarray | None, band: float
+) -> np.ndarray:
+    """Per output row ``(1/pi) int_0^B sum_j |G_ij(i omega)|^2 d omega`` of
+    ``G = C (sI - A)^-1 B + D`` with the band operator ``SB`` of ``A`` (frequency-limited
+    Gramian ``P_B = S_B P + P S_B'``, ``A P + P A' + B B' = 0``)."""
+    import scipy.linalg as sla
+
+    dd = band / np.pi * np.sum(D * D, axis=1)
+    if A.size == 0 or B.shape[1] == 0:
+        return dd
+    P = sla.solve_continuous_lyapunov(A, -B @ B.T)
+    PB = SB @ P + P @ SB.T
+    rows = np.einsum("ij,jk,ik->i", C, PB, C) + 2.0 * np.einsum("ij,jk,ik->i", C, SB @ B, D)
+    return rows + dd
+
+
+def band_h2_squares(sys: control.StateSpace, band: float) -> np.ndarray:
+    """Band-limited squared H2 norm of each output row of a stable continuous-time system:
+    ``(1/pi) int_0^band sum_j |G_ij(i omega)|^2 d omega`` (= ``(1/2 pi) int_{-band}^{band}``
+    for a real system), i.e. the variance of output ``i`` over ``|omega| <= band`` for unit
+    white inputs (two-sided PSD 1 per rad/s), the convention of :mod:`mackopt.flow.evaluate`.
+
+    Exact, by the frequency-limited Gramian (Gawronski): ``P_B = S_B P + P S_B'`` with ``P``
+    the Lyapunov Gramian and ``S_B = (1/pi) Im logm(i band I - A)``; a feedthrough ``D``
+    adds ``2 C S_B B D'`` and ``(band/pi) D D'`` (finite: the band is finite). ``band`` in rad
+    per time unit, > 0. Raises :class:`ClosedLoopError` for an unstable system."""
+    if not (np.isfinite(band) and band > 0):
+        raise ClosedLoopError(f"the band must be finite and > 0, got {band}")
+    A, B, C, D = ss_matrices(sys)
+    if A.size and not stable_poles(np.linalg.eigvals(A))[0]:
+        raise ClosedLoopError("band-limited H2 norms need a stable system")
+    SB = _band_operator(A, float(band)) if A.size else None
+    return _band_rows(A, B, C, D, SB, float(band))
+
+
+@dataclass
+class NoiseEvaluation:
+    """Outcome of :func:`evaluate_sensor_noise`: r.m.s. values over the band
+    ``|omega| <= band`` (rad per time unit) for unit white ``w`` (two-sided PSD 1 per rad/s)
+    and white sensor noise ``n`` of r.m.s. ``noise_rms`` in the band (two-sided PSD
+    ``noise_psd = pi noise_rms^2 / band`` per rad/s, :func:`mackopt.flow.evaluate.noise_psd`).
+
+    ``y_open_rms``: the measurement without control and without noise (from ``w``);
+    ``y_rms``/``u_rms``: measurement ``y_m = y + n`` and control ``u`` with control, from
+    ``w`` only (nominal sensors); ``*_noise``: the parts due to ``n``; ``*_noisy``: both
+    (``w`` and ``n`` independent: root sum of squares). ``z_open_rms``, ``z_rms``,
+    ``z_rms_noise``: the same per performance output (name -> value). ``psd`` (when
+    frequencies were given): ``omegas`` and the PSDs ``y_open``, ``y_from_w``, ``y_from_n``,
+    ``y``, ``u_from_w``, ``u_from_n``, ``u`` (two-sided, per rad/s; the keys of
+    :class:`mackopt.flow.evaluate.FlowEvaluation`). ``stable`` False: closed-loop values NaN.
+    ``method``: how the band integrals were computed."""
+
+    setup: str
+    band: float
+    noise_rms: float
+    noise_psd: float
+    stable: bool | None
+    y_open_rms: float
+    y_rms: float
+    y_rms_noise: float
+    u_rms: float
+    u_rms_noise: float
+    sensors: list[str]
+    z_open_rms: dict[str, float]
+    z_rms: dict[str, float]
+    z_rms_noise: dict[str, float]
+    method: str = "state space: frequency-limited Gramians (exact)"
+    psd: dict[str, np.ndarray] | None = None
+    messages: list[str] = field(default_factory=list)
+
+    @property
+    def meaningful(self) -> bool:
+        """Whether the closed-loop values mean anything (the loop is known to be stable)."""
+        return self.stable is True
+
+    @property
+    def y_rms_noisy(self) -> float:
+        return float(np.hypot(self.y_rms, self.y_rms_noise))
+
+    @property
+    def u_rms_noisy(self) -> float:
+        return float(np.hypot(self.u_rms, self.u_rms_noise))
+
+    @property
+    def z_rms_noisy(self) -> dict[str, float]:
+        return {s: float(np.hypot(self.z_rms[s], self.z_rms_noise[s])) for s in self.sensors}
+
+    def to_dict(self, psd: bool = False) -> dict:
+        """JSON-able summary (the PSD arrays only with ``psd=True``)."""
+        d = {
+            "method": self.method,
+            "setup": self.setup,
+            "band": self.band,
+            "noise_rms": self.noise_rms,
+            "noise_psd": self.noise_psd,
+            "stable": self.stable,
+            "meaningful": self.meaningful,
+            "y_open_rms": self.y_open_rms,
+            "y_rms": self.y_rms,
+            "y_rms_noise": self.y_rms_noise,
+            "y_rms_noisy": self.y_rms_noisy,
+            "u_rms": self.u_rms,
+            "u_rms_noise": self.u_rms_noise,
+            "u_rms_noisy": self.u_rms_noisy,
+            "sensors": list(self.sensors),
+            "z_open_rms": dict(self.z_open_rms),
+            "z_rms": dict(self.z_rms),
+            "z_rms_noise": dict(self.z_rms_noise),
+            "z_rms_noisy": self.z_rms_noisy,
+            "messages": list(self.messages),
+        }
+        if psd and self.psd is not None:
+            d["psd"] = {k: np.asarray(v).tolist() for k, v in self.psd.items()}
+        return _jsonable(d)
+
+
+def _noise_layout(plant: LFTPlant) -> tuple[list[int], list[int], list[int], list[int], list[int]]:
+    """Columns ``w``, ``n`` and rows ``z``, ``y``, ``u`` of a noise-amplifier plant (channels
+    ``S``: ``n -> y``, ``KS``: ``n -> u``; ``Zall``: ``w -> z``, else every other row)."""
+    missing = [c for c in ("S", "KS") if c not in plant.channels]
+    if missing:
+        raise ClosedLoopError(f"sensor noise needs a noise-amplifier plant (no channels {missing})")
+    S, KS = plant.channels["S"], plant.channels["KS"]
+    n_cols, y_rows, u_rows = list(S.w_idx), list(S.z_idx), list(KS.z_idx)
+    w_cols = [j for j in range(plant.nw) if j not in n_cols]
+    if "Zall" in plant.channels:
+        z_rows = list(plant.channels["Zall"].z_idx)
+    else:
+        z_rows = [i for i in range(plant.nz) if i not in y_rows + u_rows]
+    return w_cols, n_cols, z_rows, y_rows, u_rows
+
+
+def evaluate_sensor_noise(
+    model: control.StateSpace | LFTPlant,
+    K,
+    noise_rms: float,
+    band: float,
+    setup: str = "feedback",
+    u: str | Sequence[str] = "u",
+    y: str | Sequence[str] = "y",
+    w: str | Sequence[str] | None = None,
+    z: str | Sequence[str] | None = None,
+    omegas=None,
+) -> NoiseEvaluation:
+    """The closed loop ``u = K (y + n)`` (positive feedback) with a noisy measurement, on a
+    state-space model (the full model, turned into :func:`noise_amplifier_model`, or an
+    ``LFTPlant`` with the channels ``S`` and ``KS``, e.g. a ROM-set plant).
+
+    ``w``: unit white noise (two-sided PSD 1 per rad/s, the H2 normalization); ``n``: white
+    noise of r.m.s. ``noise_rms`` band-limited to ``|omega| <= band``, two-sided PSD
+    ``Phi_n = pi noise_rms^2 / band`` per rad/s (:func:`mackopt.flow.evaluate.noise_psd`;
+    one independent noise per measurement). Every r.m.s. value is over the same band,
+    ``sqrt((1/pi) int_0^band Phi d omega)``, exact by :func:`band_h2_squares` (one matrix
+    logarithm per closed loop): this is the frequency-data quadrature of
+    :func:`mackopt.flow.evaluate.evaluate_responses` on a grid ``[0, band]`` without its
+    trapezoid error. ``band`` in rad per time unit. ``omegas`` (>= 0, increasing): also
+    return the PSDs there. An unstable loop gets NaN closed-loop values."""
+    from ..flow.evaluate import noise_psd
+
+    if not (np.isfinite(noise_rms) and noise_rms >= 0):
+        raise ClosedLoopError(f"the noise r.m.s. must be finite and >= 0, got {noise_rms}")
+    if not (np.isfinite(band) and band > 0):
+        raise ClosedLoopError(f"the noise band must be finite and > 0, got {band}")
+    if isinstance(model, LFTPlant):
+        plant = model
+        if setup not in _SETUPS:
+            raise ClosedLoopError(f"setup must be 'feedback' or 'feedforward', got {setup!r}")
+    else:
+        plant = noise_amplifier_model(model, setup, u, y, w, z)
+    Ks = _check_controller(K, plant.ny, plant.nu)
+    w_cols, n_cols, z_rows, y_rows, u_rows = _noise_layout(plant)
+    names = [plant.z_names[i] for i in z_rows]
+    phi_n = float(noise_psd([0.0], noise_rms, band)[0])
+    band = float(band)
+    zero = control.ss([], [], [], np.zeros((plant.nu, plant.ny)))
+
+    def rows(cl: control.StateSpace) -> tuple[np.ndarray, np.ndarray]:
+        A, B, C, D = ss_matrices(cl)
+        SB = _band_operator(A, band) if A.size else None
+        bw = _band_rows(A, B[:, w_cols], C, D[:, w_cols], SB, band)
+        bn = _band_rows(A, B[:, n_cols], C, D[:, n_cols], SB, band)
+        return bw, bn
+
+    open_w, _ = rows(plant.closed_loop(zero))
+    cl = plant.closed_loop(Ks)
+    Acl = np.asarray(cl.A)
+    stable, mr = stable_poles(np.linalg.eigvals(Acl) if Acl.size else [])
+    msgs = [] if stable else [f"closed loop unstable: max Re(pole) = {mr:.4e}; values set to NaN"]
+    nan = float("nan")
+    if stable:
+        bw, bn = rows(cl)
+        bn = bn * phi_n
+    else:
+        bw = bn = np.full(plant.nz, nan)
+
+    def rms(v: np.ndarray, idx: list[int]) -> float:
+        total = float(np.sum(v[idx]))
+        return float(np.sqrt(max(total, 0.0))) if np.isfinite(total) else nan
+
+    psd = None
+    if omegas is not None:
+        om = _omegas(omegas)
+        _, Pn = noise_psd(om, noise_rms, band)
+        T0 = controller_response(plant.closed_loop(zero), om)
+        Tc = controller_response(cl, om) if stable else np.full_like(T0, nan)
+
+        def sq(T, r, c):
+            return np.sum(np.abs(T[:, r][:, :, c]) ** 2, axis=(1, 2))
+
+        psd = {
+            "omegas": om,
+            "y_open": sq(T0, y_rows, w_cols) + Pn * len(y_rows),
+            "y_from_w_open": sq(T0, y_rows, w_cols),
+            "y_from_w": sq(Tc, y_rows, w_cols),
+            "y_from_n": sq(Tc, y_rows, n_cols) * Pn,
+            "u_from_w": sq(Tc, u_rows, w_cols),
+            "u_from_n": sq(Tc, u_rows, n_cols) * Pn,
+        }
+        psd["y"] = psd["y_from_w"] + psd["y_from_n"]
+        psd["u"] = psd["u_from_w"] + psd["u_from_n"]
+    return NoiseEvaluation(
+        setup=setup,
+        band=band,
+        noise_rms=float(noise_rms),
+        noise_psd=phi_n,
+        stable=bool(stable),
+        y_open_rms=rms(open_w, y_rows),
+        y_rms=rms(bw, y_rows),
+        y_rms_noise=rms(bn, y_rows),
+        u_rms=rms(bw, u_rows),
+        u_rms_noise=rms(bn, u_rows),
+        sensors=names,
+        z_open_rms={s: rms(open_w, [i]) for s, i in zip(names, z_rows, strict=True)},
+        z_rms={s: rms(bw, [i]) for s, i in zip(names, z_rows, strict=True)},
+        z_rms_noise={s: rms(bn, [i]) for s, i in zip(names, z_rows, strict=True)},
+        psd=psd,
         messages=msgs,
     )

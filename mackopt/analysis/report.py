@@ -52,8 +52,10 @@ from ..synthesis.verify import (
     verify,
 )
 from .closedloop import (
+    NoiseEvaluation,
     controller_response,
     evaluate_controller,
+    evaluate_sensor_noise,
     h2_from_frequency_response,
     minimal_model,
     noise_amplifier_model,
@@ -74,6 +76,7 @@ __all__ = [
     "lqg_baseline",
     "sensor_positions",
     "h2_profile",
+    "sensor_noise_study",
     "write_report",
     "load_result",
     "compare_results",
@@ -470,6 +473,223 @@ def _frd_profile(evs: dict[str, Any]) -> dict | None:
     return out
 
 
+# ---------------------------------------------------------------------------- sensor noise
+def _noise_from_flow(fe: Any, sensors: Sequence[str]) -> NoiseEvaluation:
+    """A :class:`~mackopt.analysis.closedloop.NoiseEvaluation` from a
+    :class:`mackopt.flow.evaluate.FlowEvaluation` computed with ``noise_rms`` (band r.m.s.
+    by the trapezoid rule on the data grid, band-limited to it)."""
+    idx = {s: fe.names.index(s) for s in sensors}
+    om = fe.omegas
+    return NoiseEvaluation(
+        setup=fe.setup, band=fe.noise_band, noise_rms=fe.noise_rms, noise_psd=fe.noise_psd,
+        stable=fe.stable, y_open_rms=fe.rms["y_from_w_open"], y_rms=fe.rms["y_from_w"],
+        y_rms_noise=fe.rms["y_from_n"], u_rms=fe.rms["u_from_w"], u_rms_noise=fe.rms["u_from_n"],
+        sensors=list(sensors), z_open_rms={s: float(fe.h2_open[k]) for s, k in idx.items()},
+        z_rms={s: float(fe.h2_closed[k]) for s, k in idx.items()},
+        z_rms_noise={s: float(fe.rms_z_noise[k]) for s, k in idx.items()},
+        method=f"frequency data: trapezoid rule on the grid [{om[0]:.4g}, {om[-1]:.4g}] "
+        f"({om.size} frequencies; band-limited to it)",
+        psd={"omegas": om, **fe.psd}, messages=list(fe.messages),
+    )  # fmt: skip
+
+
+def sensor_noise_study(
+    plant: LFTPlant,
+    setup: str,
+    controllers: dict[str, control.StateSpace],
+    fraction: float,
+    band: float | None = None,
+    full: FullModel | None = None,
+    sensors: Sequence[str] = (),
+    positions: dict[str, float] | None = None,
+    profile_x: Sequence[float] | None = None,
+    stable_override: dict[str, bool | None] | None = None,
+    options: Any = None,
+) -> tuple[dict, dict]:
+    """The noisy-estimation-sensor study of the paper (section "performance robustness",
+    figure 11): white noise ``n`` on the measurement, ``y_m = y + n``, of r.m.s.
+    ``sigma = fraction * rms(y_0)``, ``y_0`` the measurement without control and without
+    noise for the disturbance ``w`` as unit white noise (two-sided PSD 1 per rad/s), both
+    r.m.s. over the band ``|omega| <= band`` (rad per time unit). The noise is white in the
+    band, two-sided PSD ``Phi_n = pi sigma^2 / band`` per rad/s
+    (:func:`mackopt.flow.evaluate.noise_psd`); variances are ``(1/pi) int_0^band Phi``.
+
+    ``rms(y_0)`` is the full model's when ``full`` is given (the true sensor), else the ROM's;
+    the same ``sigma`` then acts on the ROM and on the full model, for every controller
+    (``controllers``: label -> ``K``, ``u = K y_m``, positive feedback). ``band`` None: the
+    frequency-data grid's last frequency, else the upper end of the report's frequency
+    grid (:func:`_omega`). State spaces (ROM, Ginzburg-Landau): exact band integrals
+    (:func:`~mackopt.analysis.closedloop.evaluate_sensor_noise`, frequency-limited
+    Gramians; the full model through its numerically minimal realization); frequency data:
+    :func:`mackopt.flow.evaluate.evaluate_responses` with ``noise_rms = sigma``, band-limited
+    to the grid. ``profile_x``: positions of the along-x profile on a Ginzburg-Landau full
+    model; frequency data use their probes; otherwise the sensors at ``positions``.
+    ``stable_override``: label -> the report's verdict on frequency data (which may be
+    undetermined where the data's own Nyquist count is not).
+
+    Returns the ``result.json`` part (``robustness.sensor_noise``) and the figure data
+    (label -> the PSD-carrying evaluation; the profile)."""
+    from ..flow.evaluate import evaluate_responses
+    from ..flow.gas import FlowError
+
+    f = float(fraction)
+    if not (np.isfinite(f) and f >= 0):
+        raise ReportError(f"the sensor-noise fraction must be finite and >= 0, got {fraction}")
+    if not controllers:
+        raise ReportError("the sensor-noise study needs at least one controller")
+    is_frd = full is not None and full.kind == "frequency-data"
+    if band is not None:
+        B, source = float(band), "[robustness].noise_band"
+    elif is_frd:
+        B, source = float(full.blocks.omegas[-1]), "the last frequency of the data grid"
+    else:
+        B, source = float(_omega(plant, options)[-1]), "the upper end of the report's grid"
+    if not (np.isfinite(B) and B > 0):
+        raise ReportError(f"the noise band must be finite and > 0, got {B}")
+    K0 = next(iter(controllers.values()))
+    y0_rom = evaluate_sensor_noise(plant, K0, 0.0, B, setup).y_open_rms
+    full_ss = None
+    y0_full = None
+    if full is not None and full.system is not None:
+        full_ss = minimal_model(full.system)
+        y0_full = evaluate_sensor_noise(full_ss, K0, 0.0, B, full.setup).y_open_rms
+    elif is_frd:
+        try:
+            ev0 = evaluate_responses(full.blocks, K0, full.setup, 0.0, B, full.plant_unstable)
+        except FlowError as exc:
+            raise ReportError(f"full model {full.path}: {exc}") from None
+        y0_full = float(ev0.rms["y_from_w_open"])
+    y0 = y0_full if y0_full is not None else y0_rom
+    sigma = f * y0
+    notes = []
+    if is_frd and B > full.blocks.omegas[-1] * (1 + 1e-12):
+        notes.append(
+            f"the noise band {B:.4g} exceeds the data grid (last frequency "
+            f"{full.blocks.omegas[-1]:.4g}): on the full model the noise above the grid is not "
+            "counted"
+        )
+    psd_grid = np.linspace(0.0, B, 401)
+    parts: dict[str, dict] = {}
+    figs: dict[str, Any] = {"psd": {}, "model": "full model" if full is not None else "ROM"}
+    fes: dict[str, Any] = {}
+    for label, K in controllers.items():
+        rom = evaluate_sensor_noise(plant, K, sigma, B, setup,
+                                    omegas=psd_grid if full is None else None)  # fmt: skip
+        fe = None
+        if full_ss is not None:
+            fe = evaluate_sensor_noise(full_ss, K, sigma, B, full.setup, omegas=psd_grid)
+        elif is_frd:
+            try:
+                flow = evaluate_responses(full.blocks, K, full.setup, sigma, B,
+                                          full.plant_unstable)  # fmt: skip
+            except FlowError as exc:
+                raise ReportError(f"full model {full.path}: {exc}") from None
+            if stable_override and label in stable_override:
+                flow.stable = stable_override[label]
+            fes[label] = flow
+            fe = _noise_from_flow(flow, sensors)
+        parts[label] = {"rom": rom.to_dict(), "full": fe.to_dict() if fe is not None else None}
+        figs["psd"][label] = fe if fe is not None else rom
+    # -- along x: local r.m.s. with and without noise
+    prof: dict[str, Any] | None = None
+    ref = sensors[0] if sensors else None
+    if full_ss is not None and profile_x is not None and full.kind == "ginzburg-landau":
+        along = minimal_model(full.along_x(profile_x))
+        prof = {"model": "full model", "x": [float(v) for v in profile_x], "names": None}
+        for label, K in controllers.items():
+            e = evaluate_sensor_noise(along, K, sigma, B, full.setup)
+            prof["names"] = list(e.sensors)
+            prof["open"] = [e.z_open_rms[s] for s in e.sensors]
+            prof[label] = [e.z_rms[s] for s in e.sensors]
+            prof[f"{label}_noisy"] = [e.z_rms_noisy[s] for s in e.sensors]
+        pts = [positions[s] for s in sensors] if positions and sensors else []
+        full_parts = {k: v["full"] for k, v in parts.items()}
+        sens_vals = {
+            "open": [full_parts[next(iter(parts))]["z_open_rms"][s] for s in sensors],
+            **{lab: [full_parts[lab]["z_rms"][s] for s in sensors] for lab in parts},
+            **{f"{lab}_noisy": [full_parts[lab]["z_rms_noisy"][s] for s in sensors]
+               for lab in parts},
+        }  # fmt: skip
+        prof["sensors"] = {"names": list(sensors), "x": pts, **sens_vals}
+    elif is_frd:
+        fe0 = next(iter(fes.values()))
+        sel = fe0.is_probe & np.isfinite(fe0.x)
+        k = np.flatnonzero(sel)[np.argsort(fe0.x[sel])] if sel.any() else np.flatnonzero(sel)
+        kn = [i for i, s in enumerate(fe0.names) if not fe0.is_probe[i]]
+        if k.size or kn:
+            prof = {
+                "model": "full model",
+                "x": fe0.x[k].tolist(),
+                "names": [fe0.names[i] for i in k],
+                "open": fe0.h2_open[k].tolist(),
+            }
+            sx = [float(fe0.x[i]) for i in kn]
+            prof["sensors"] = {"names": [fe0.names[i] for i in kn], "x": sx,
+                               "open": fe0.h2_open[kn].tolist()}  # fmt: skip
+            for label, fl in fes.items():
+                cl = fl.stable is not False
+                nom, noisy = fl.h2_closed, np.hypot(fl.h2_closed, fl.rms_z_noise)
+                prof[label] = nom[k].tolist() if cl else None
+                prof[f"{label}_noisy"] = noisy[k].tolist() if cl else None
+                prof["sensors"][label] = nom[kn].tolist() if cl else None
+                prof["sensors"][f"{label}_noisy"] = noisy[kn].tolist() if cl else None
+    elif positions and sensors and all(s in positions for s in sensors):
+        prof = {"model": "ROM", "x": [], "names": [], "open": []}
+        r0 = parts[next(iter(parts))]["rom"]
+        prof["sensors"] = {"names": list(sensors), "x": [positions[s] for s in sensors],
+                           "open": [r0["z_open_rms"][s] for s in sensors]}  # fmt: skip
+        for label, d in parts.items():
+            prof[label] = []
+            prof[f"{label}_noisy"] = []
+            prof["sensors"][label] = [d["rom"]["z_rms"][s] for s in sensors]
+            prof["sensors"][f"{label}_noisy"] = [d["rom"]["z_rms_noisy"][s] for s in sensors]
+    # -- the Table 2 quantity with the r.m.s. values (nominal and noisy sensors)
+    table2: dict[str, Any] = {}
+    if prof is not None and ref is not None:
+        sp = prof["sensors"]
+        xs = [_num(v) for v in sp["x"]] if sp.get("x") else []
+        span = (min(xs), max(xs)) if xs and all(np.isfinite(xs)) else None
+        x_all = [*xs, *prof["x"]] if span else [float("nan")] * len(sp["open"])
+        ref_open = (float(sp["open"][list(sp["names"]).index(ref)]) if ref in sp["names"]
+                    else float("nan"))  # fmt: skip
+        for label in parts:
+            row = {}
+            for key, name in ((label, "nominal"), (f"{label}_noisy", "noisy")):
+                vals = sp.get(key)
+                if vals is None:
+                    row[name] = None
+                    continue
+                ho = [*sp["open"], *(prof["open"] if span else [])]
+                hc = [*vals, *(prof[key] if span else [])]
+                row[name] = table2_quantity(x_all, ho, hc, ref_open, span, ref)
+            table2[label] = row
+    doc = {
+        "fraction": f,
+        "band": B,
+        "band_source": source,
+        "reference": "full model" if y0_full is not None else "ROM",
+        "y_open_rms": y0,
+        "y_open_rms_rom": y0_rom,
+        "y_open_rms_full": y0_full,
+        "noise_rms": sigma,
+        "noise_psd": float(np.pi * sigma**2 / B),
+        "convention": (
+            "y_m = y + n, u = K y_m; w unit white noise (two-sided PSD 1 per rad/s); n white, "
+            "band-limited to |omega| <= band, two-sided PSD pi noise_rms^2/band per rad/s; "
+            "noise_rms = fraction * y_open_rms (y without control, from w); every r.m.s. "
+            "value is over the band: sqrt((1/pi) int_0^band PSD d omega); *_noisy = "
+            "sqrt(from w^2 + from n^2)"
+        ),
+        "controllers": parts,
+        "profile": prof,
+        "table2": table2,
+        "warnings": notes,
+    }
+    figs["profile"] = prof
+    figs["reference"] = ref
+    return _jsonable(doc), figs
+
+
 # ---------------------------------------------------------------------------- figures
 def _figure(nrows: int = 1, ncols: int = 1, size=(7.0, 4.5)):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -579,6 +799,84 @@ def _plot_h2(path: Path, sensors: list[str], doc: dict, positions: dict | None, 
     ax.legend(fontsize=8, loc="best")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+
+
+_NOISE_STYLE = {"structured": ("b", "K"), "lqg": ("g", "LQG")}
+
+
+def _plot_noise_psd(path: Path, figs: dict, doc: dict) -> None:
+    """PSDs of the measurement ``y_m`` and of ``u`` with nominal and noisy sensors (the
+    paper's figure 11(b, c)): two-sided, per rad/s, on ``omega >= 0``."""
+    fig, (a1, a2) = _figure(2, 1, size=(7.0, 6.5))
+    first = True
+    for i, (label, ev) in enumerate(figs["psd"].items()):
+        col, name = _NOISE_STYLE.get(label, (f"C{i}", label))
+        p = ev.psd
+        om = np.asarray(p["omegas"])
+        if first:
+            a1.semilogy(om, p["y_from_w_open"], "k-", lw=1.0, label="y without control")
+            if ev.noise_psd > 0:
+                a1.axhline(ev.noise_psd, color="0.5", ls=":", lw=1.0,
+                           label=f"noise PSD (r.m.s. {ev.noise_rms:.3g})")  # fmt: skip
+            first = False
+        if ev.stable is False:
+            continue
+        a1.semilogy(om, p["y_from_w"], col + "-", lw=1.2, label=f"{name}, nominal sensor")
+        a1.semilogy(om, p["y"], col + "--", lw=1.2, label=f"{name}, noisy sensor")
+        a2.semilogy(om, p["u_from_w"], col + "-", lw=1.2, label=f"{name}, nominal sensor")
+        a2.semilogy(om, p["u"], col + "--", lw=1.2, label=f"{name}, noisy sensor")
+    a1.set_ylabel("PSD of y_m")
+    a2.set_ylabel("PSD of u")
+    a2.set_xlabel("omega [rad/time unit]")
+    a1.set_title(
+        f"{figs['model']}: noise {_f(doc['fraction'])} x r.m.s. of y without control, band "
+        f"[0, {_f(doc['band'])}] (two-sided PSD per rad/s)", fontsize=9,
+    )  # fmt: skip
+    for a in (a1, a2):
+        a.grid(True, which="both", color="0.9", lw=0.5)
+        a.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def _plot_noise_profile(path: Path, figs: dict, unit: str) -> bool:
+    """Local r.m.s. of the performance outputs along x with nominal and noisy sensors,
+    normalized by the uncontrolled value at the first sensor (the paper's figure 11(d)
+    analogue, wall-pressure r.m.s. instead of max_y u'_rms). False when nothing to plot."""
+    prof, ref = figs.get("profile"), figs.get("reference")
+    if not prof or ref is None:
+        return False
+    sp = prof["sensors"]
+    if ref not in sp["names"]:
+        return False
+    r0 = _num(sp["open"][sp["names"].index(ref)])
+    if not (np.isfinite(r0) and r0 > 0):
+        return False
+    has_sx = bool(sp.get("x")) and all(np.isfinite([_num(v) for v in sp["x"]]))
+    sx = np.array([_num(v) for v in sp["x"]]) if has_sx else np.arange(len(sp["names"]), float)
+    px = np.array([_num(v) for v in prof["x"]])
+    fig, (ax,) = _figure()
+    keys = [("open", "k", "without control")]
+    for label in figs["psd"]:
+        col, name = _NOISE_STYLE.get(label, ("C5", label))
+        keys += [(label, col, f"{name}, nominal sensor"), (f"{label}_noisy", col, f"{name}, noisy")]
+    for key, col, lab in keys:
+        ls = "--" if key.endswith("_noisy") else "-"
+        if px.size and prof.get(key) is not None:
+            ax.plot(px, np.array([_num(v) for v in prof[key]]) / r0, col + ls, lw=1.2, label=lab)
+            lab = None
+        if sp.get(key) is not None:
+            ax.plot(sx, np.array([_num(v) for v in sp[key]]) / r0, col + "o", ms=5,
+                    mfc="none" if key.endswith("_noisy") else col, label=lab)  # fmt: skip
+    ax.set_yscale("log")
+    ax.set_xlabel((unit or "x") if has_sx else "sensor index")
+    ax.set_ylabel(f"local r.m.s. / uncontrolled r.m.s. at {ref}")
+    ax.set_title(f"{prof['model']}: local r.m.s. along x, nominal and noisy sensor", fontsize=9)
+    ax.grid(True, which="both", color="0.9", lw=0.5)
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return True
 
 
 def _plot_bode(path: Path, om: np.ndarray, controllers: dict[str, control.StateSpace]) -> None:
@@ -894,6 +1192,26 @@ def write_report(
                         )
         timings["full_model_s"] = time.perf_counter() - t
 
+    # -- noisy estimation sensor (the paper's performance-robustness study)
+    noise_doc, noise_figs = None, None
+    rob = getattr(pf, "robustness", None)
+    if rob is not None and rob.sensor_noise is not None and noise_amp:
+        t = time.perf_counter()
+        say(f"sensor noise: {rob.sensor_noise:g} x the uncontrolled r.m.s. of y ...")
+        ctrls = {"structured": K, **({"lqg": K_lqg} if K_lqg is not None else {})}
+        prof_x = None
+        if fm is not None and fm.kind == "ginzburg-landau" and (full_doc or {}).get("profile"):
+            prof_x = full_doc["profile"]["x"]
+        override = {lab: fevs[k].stable for lab, k in (("structured", "K"), ("lqg", "LQG"))
+                    if k in fevs}  # fmt: skip
+        noise_doc, noise_figs = sensor_noise_study(
+            plant, setup, ctrls, rob.sensor_noise, rob.noise_band, fm, sensors,
+            positions or (fm.positions if fm is not None else None), prof_x, override,
+            prob.options,
+        )  # fmt: skip
+        warnings += [f"{pf.path}: [robustness]: {m}" for m in noise_doc["warnings"]]
+        timings["sensor_noise_s"] = time.perf_counter() - t
+
     # -- document
     doc: dict[str, Any] = {
         "format": RESULT_FORMAT,
@@ -925,6 +1243,7 @@ def write_report(
         "controller": _ss_dict(K),
         "lqg": lqg_doc,
         "full_model": full_doc,
+        **({"robustness": {"sensor_noise": noise_doc}} if noise_doc is not None else {}),
         "warnings": warnings,
         "batch": {
             k: batch.summary.get(k)
@@ -986,6 +1305,11 @@ def write_report(
         plot_h2_along_x(fevs, out / "h2_along_x.png", unit or "x",
                         sensors[0] if sensors else "z1")  # fmt: skip
         doc["figures"].append("h2_along_x.png")
+    if noise_figs is not None:
+        _plot_noise_psd(out / "noise_psd.png", noise_figs, noise_doc)
+        doc["figures"].append("noise_psd.png")
+        if _plot_noise_profile(out / "noise_along_x.png", noise_figs, unit or "x"):
+            doc["figures"].append("noise_along_x.png")
     bode = {"K": K, **({"LQG": K_lqg} if K_lqg is not None else {})}
     _plot_bode(out / "controller_bode.png", om, bode)
     doc["figures"].append("controller_bode.png")
@@ -1066,6 +1390,53 @@ def _frequency_data_md(fm: dict, lqg_doc: dict | None, sensors: list[str]) -> li
     return lines + [""]
 
 
+def _sensor_noise_md(nd: dict, sensors: list[str], full_kind: str | None) -> list[str]:
+    """The report section of the noisy-estimation-sensor study (a short table)."""
+    ref = sensors[0] if sensors else "z1"
+    lines = [
+        "## Noisy estimation sensor",
+        "",
+        f"White noise on the measurement (y_m = y + n, u = K y_m) of r.m.s. "
+        f"**{_f(nd['noise_rms'])}** = {_f(nd['fraction'])} x the r.m.s. of y without control "
+        f"({_f(nd['y_open_rms'])}, {nd['reference']}; ROM {_f(nd['y_open_rms_rom'])}), "
+        f"w unit white noise; noise band |ω| <= {_f(nd['band'])} rad/time unit "
+        f"({nd['band_source']}), two-sided PSD Φ_n = {_f(nd['noise_psd'])} per rad/s. "
+        "Every r.m.s. value is over that band (state spaces: exact, frequency-limited "
+        "Gramians; frequency data: trapezoid rule on the grid). nominal / noisy.",
+        "",
+        f"| controller | model | loop | u r.m.s. | y_m r.m.s. | {ref} r.m.s. (no control) | "
+        f"max_x r.m.s.(x)/r.m.s.₀({ref}) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for label, part in nd["controllers"].items():
+        name = {"structured": "structured", "lqg": "LQG"}.get(label, label)
+        t2 = nd["table2"].get(label) or {}
+        for model in ("rom", "full"):
+            e = part.get(model)
+            if not e:
+                continue
+            where = "ROM" if model == "rom" else f"full ({full_kind})"
+            loop = {True: "stable", False: "UNSTABLE", None: "undetermined"}[e["stable"]]
+            zs = (f"{_f(e['z_rms'].get(ref))} / {_f(e['z_rms_noisy'].get(ref))} "
+                  f"({_f(e['z_open_rms'].get(ref))})") if ref in e["z_rms"] else "-"  # fmt: skip
+            prof_model = "full" if (nd.get("profile") or {}).get("model") == "full model" else "rom"
+            t2s = "-"
+            if model == prof_model and t2.get("nominal") is not None:
+                t2s = f"{_f(t2['nominal']['closed'])} / {_f((t2.get('noisy') or {}).get('closed'))}"
+            lines.append(
+                f"| {name} | {where} | {loop} | {_f(e['u_rms'])} / {_f(e['u_rms_noisy'])} | "
+                f"{_f(e['y_rms'])} / {_f(e['y_rms_noisy'])} | {zs} | {t2s} |"
+            )
+    lines += [
+        "",
+        "Figures: `noise_psd.png` (PSDs of y_m and u, nominal and noisy sensor) and "
+        "`noise_along_x.png` (local r.m.s. along x); numbers in result.json "
+        "`robustness.sensor_noise`.",
+        "",
+    ]
+    return lines
+
+
 def _report_md(doc: dict, pf: Any, structured: dict, lqg_doc: dict | None, sensors, unit) -> str:
     setup = doc["setup"]
     title = f"# {doc['problem']}: structured {setup} design"
@@ -1098,6 +1469,9 @@ def _report_md(doc: dict, pf: Any, structured: dict, lqg_doc: dict | None, senso
     fm_doc = doc.get("full_model") or {}
     if fm_doc.get("kind") == "frequency-data":
         lines += _frequency_data_md(fm_doc, lqg_doc, sensors)
+    noise = (doc.get("robustness") or {}).get("sensor_noise")
+    if noise:
+        lines += _sensor_noise_md(noise, sensors, fm_doc.get("kind"))
     lines += ["## Requirements (exact norms)", ""]
     lines += ["| requirement | kind | channel | role | value | bound / weight | satisfied |"]
     lines += ["|---|---|---|---|---|---|---|"]

@@ -38,6 +38,7 @@ from ..synthesis.structures import STRUCTURES, ControllerStructure, StructureErr
 
 __all__ = [
     "FullModelSpec",
+    "RobustnessSpec",
     "ProblemError",
     "ProblemFile",
     "RunSettings",
@@ -60,6 +61,7 @@ _TOP_KEYS = (
     "solver",
     "starts",
     "full_model",
+    "robustness",
 )
 _PROBLEM_KEYS = ("name", "description")
 _PLANT_KEYS = ("lft", "romset", "setup", "sensors", "channels", "w_names", "z_names")
@@ -85,6 +87,7 @@ _GL_FLOAT_KEYS = ("U", "c_u", "c_d", "mu0", "mu2", "b", "sigma", "x_w", "x_u", "
 _GL_KEYS = ("n", "x_z", "sensors", *_GL_FLOAT_KEYS)
 _FRD_KEYS = ("path", "plant_unstable")
 _FULL_MODEL_KEYS = ("kind", "setup", *_FRD_KEYS, *_GL_KEYS)
+_ROBUSTNESS_KEYS = ("sensor_noise", "noise_band")
 
 
 class ProblemError(ValueError):
@@ -139,6 +142,23 @@ class FullModelSpec:
 
 
 @dataclass
+class RobustnessSpec:
+    """The ``[robustness]`` table: off-design studies of ``mackopt run``'s report.
+
+    ``sensor_noise``: white noise on the estimation sensor, ``y_m = y + n``, of r.m.s.
+    ``sensor_noise`` times the r.m.s. of ``y`` without control (``y`` driven by the
+    disturbance ``w`` as unit white noise, no noise), both over the band
+    ``|omega| <= noise_band``; None: no noise study (0 is allowed: the study with zero noise).
+    ``noise_band``: that band in rad per time unit of the ROM set (None: the report's
+    default, the frequency-data grid's last frequency, else the upper end of the report's
+    frequency grid). See docs/problem-files.md.
+    """
+
+    sensor_noise: float | None = None
+    noise_band: float | None = None
+
+
+@dataclass
 class ProblemFile:
     """A loaded problem file: the synthesis problem and its run settings.
 
@@ -153,6 +173,7 @@ class ProblemFile:
     description: str = ""
     romset: Any = None
     full_model: FullModelSpec | None = None
+    robustness: RobustnessSpec | None = None
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -994,6 +1015,42 @@ def _load_frequency_data(ctx: _Ctx, t: Mapping, setup: str, where: str) -> FullM
     )  # fmt: skip
 
 
+def _load_robustness(ctx: _Ctx, data: Mapping, plant: LFTPlant) -> RobustnessSpec | None:
+    """The optional ``[robustness]`` table (docs/problem-files.md)."""
+    if "robustness" not in data:
+        return None
+    where = "[robustness]"
+    t = ctx.table(data["robustness"], where)
+    ctx.check_keys(t, _ROBUSTNESS_KEYS, where)
+    noise = None
+    if "sensor_noise" in t:
+        v = t["sensor_noise"]
+        if not _is_number(v):
+            raise ctx.error(
+                f"{where}.sensor_noise",
+                f"expected a number (a fraction of the uncontrolled r.m.s. of y, e.g. 0.5), "
+                f"got {_type_name(v)}",
+            )
+        noise = float(v)
+        if not math.isfinite(noise) or noise < 0:
+            raise ctx.error(
+                f"{where}.sensor_noise",
+                f"must be finite and >= 0 (a fraction of the uncontrolled r.m.s. of y), got {v}",
+            )
+    band = _get_float(ctx, t, "noise_band", where, None, positive=True)
+    if band is not None and noise is None:
+        raise ctx.error(f"{where}.noise_band", "only used with sensor_noise")
+    if noise is not None:
+        missing = [c for c in ("S", "KS") if c not in plant.channels]
+        if missing:
+            raise ctx.error(
+                f"{where}.sensor_noise",
+                "needs a noise-amplifier plant (a [plant].romset, or channels S and KS: the "
+                f"sensor noise n and the control u); this plant has no channels {missing}",
+            )
+    return RobustnessSpec(sensor_noise=noise, noise_band=band)
+
+
 # ---------------------------------------------------------------------------- entry points
 
 
@@ -1021,6 +1078,7 @@ def parse_problem(
     options = _load_solver(ctx, data)
     run = _load_run(ctx, data, structure)
     full_model = _load_full_model(ctx, data)
+    robustness = _load_robustness(ctx, data, plant)
     try:
         problem = SynthesisProblem(
             plant=plant,
@@ -1040,6 +1098,7 @@ def parse_problem(
         description=description,
         romset=ctx.romset_all,
         full_model=full_model,
+        robustness=robustness,
     )
 
 
