@@ -28,7 +28,24 @@ def test_profiles_extent_and_cells(name):
     assert np.allclose(ws[1:] / ws[:-1], m.stretch_x_sponge, rtol=1e-9)
     dy = np.diff(y)
     assert dy[0] == pytest.approx(cfg.dy_wall, rel=1e-9)
-    assert np.allclose(dy[1:] / dy[:-1], m.stretch_y, rtol=1e-9)  # geometric law
+    if cfg.dy_max is None:
+        assert np.allclose(dy[1:] / dy[:-1], m.stretch_y, rtol=1e-9)  # geometric law
+    else:  # capped: uniform dy_max through the boundary layer, smooth growth
+        assert dy.max() > cfg.dy_max and np.all(np.diff(dy) >= -1e-12)
+        assert np.max(dy[1:] / dy[:-1]) < 1.2
+
+
+def test_default_profile_resolves_the_second_mode():
+    """800 + 16 x 120 cells, dx = 2.39 (~10 points per second-mode wavelength at F = 0.237),
+    dy = 0.25 between y = 2.8 and 16 (docs/flow-ns.md, "Physics validation")."""
+    cfg = PROFILES["default"]
+    assert (cfg.nx, cfg.nx_sponge, cfg.ny) == (800, 16, 120)
+    assert cfg.dx == pytest.approx(2.38775, rel=1e-5)
+    m = Mesh.build(cfg)
+    dy = np.diff(m.y)
+    inner = (m.y[:-1] >= 3.0) & (m.y[1:] <= 16.0)
+    assert np.allclose(dy[inner], 0.25)
+    assert 4 * (m.shape[0] - 1) * (m.shape[1] - 2) == 388_416  # unknowns
 
 
 def test_paper_profile_is_3200_by_220():
@@ -59,3 +76,27 @@ def test_sponge_cells_must_fit():
         Mesh.build(MeshConfig("x", nx=20, nx_sponge=10, ny=40, dy_wall=0.05))
     with pytest.raises(FlowError, match="unknown mesh profile"):
         mesh_profile("fine")
+
+
+def test_capped_y_mesh():
+    """dy_max set: cells grow by y_ratio from dy_wall to dy_max, stay uniform up to y_inner,
+    then grow smoothly (ratio ramped) to the top; x unchanged."""
+    cfg = MeshConfig("c", nx=200, nx_sponge=5, ny=120, dy_wall=0.03, dy_max=0.25, y_inner=16.0)
+    m = Mesh.build(cfg)
+    y = m.y
+    assert y.size == 121 and y[0] == 0.0 and y[-1] == pytest.approx(275.0, abs=1e-9)
+    dy = np.diff(y)
+    assert dy[0] == pytest.approx(0.03, rel=1e-12)
+    assert np.all(dy > 0) and np.all(np.diff(dy) >= -1e-12)  # monotone widths
+    inner = (y[:-1] >= 3.0) & (y[1:] <= 16.0)
+    assert np.allclose(dy[inner], 0.25, rtol=1e-12)
+    assert np.max(dy[1:] / dy[:-1]) < 1.2  # smooth growth
+    plain = Mesh.build(MeshConfig("p", nx=200, nx_sponge=5, ny=120, dy_wall=0.03))
+    assert np.array_equal(m.x, plain.x)
+
+
+def test_capped_y_mesh_must_fit():
+    with pytest.raises(FlowError, match="capped y mesh"):
+        Mesh.build(MeshConfig("c", nx=100, nx_sponge=5, ny=40, dy_wall=0.03, dy_max=0.1))
+    with pytest.raises(FlowError, match="capped y mesh"):
+        MeshConfig("c", nx=100, nx_sponge=5, ny=120, dy_wall=0.03, dy_max=0.01)

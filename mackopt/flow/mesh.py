@@ -8,7 +8,11 @@ the inlet of the domain (the leading edge lies at ``x = -x0``), ``y`` from the w
   geometrically over the outlet sponge (``sponge_length = 91.9``), so the plate ends at
   ``x = length = 2002.1``.
 * y: ``ny`` cells with geometric growth from ``dy_wall`` at the wall to the top boundary
-  ``y = height = 275``.
+  ``y = height = 275``; or, with ``dy_max`` set (a "capped" y mesh), cells growing by
+  ``y_ratio`` from ``dy_wall`` up to the width ``dy_max``, uniform ``dy_max`` up to
+  ``y_inner`` (the boundary layer and the second mode's critical layer near its edge), then
+  growing again with a ratio ramped over 8 cells from 1 to the one that reaches ``height``
+  with the remaining cells.
 
 The grid is a smooth map ``x(xi)``, ``y(eta)`` of unit-spaced indices; the finite-difference
 operators of :mod:`mackopt.flow.ns2d` use metrics ``dx/dxi``, ``dy/deta`` computed with the
@@ -25,7 +29,9 @@ from scipy.optimize import brentq
 
 from .gas import FlowError
 
-__all__ = ["MeshConfig", "Mesh", "PROFILES", "mesh_profile", "geometric_ratio"]
+__all__ = [
+    "MeshConfig", "Mesh", "PROFILES", "mesh_profile", "geometric_ratio", "capped_y_widths",
+]  # fmt: skip
 
 
 def geometric_ratio(first: float, n: int, total: float) -> float:
@@ -67,6 +73,9 @@ class MeshConfig:
     sponge_length: float = 91.9
     height: float = 275.0
     y_sponge: float = 175.0
+    dy_max: float | None = None
+    y_inner: float = 16.0
+    y_ratio: float = 1.08
 
     def __post_init__(self) -> None:
         if self.nx < 8 or self.ny < 8:
@@ -83,6 +92,12 @@ class MeshConfig:
             raise FlowError(f"y_sponge must lie in (0, height], got {self.y_sponge!r}")
         if self.ny * self.dy_wall >= self.height:
             raise FlowError("dy_wall too large: ny uniform cells already exceed the height")
+        if self.dy_max is not None:
+            if not (self.dy_wall <= self.dy_max and 0 < self.y_inner < self.height
+                    and self.y_ratio > 1):  # fmt: skip
+                raise FlowError("capped y mesh needs dy_wall <= dy_max, 0 < y_inner < height, "
+                                "y_ratio > 1")  # fmt: skip
+            capped_y_widths(self)  # raises when the cells do not fit
 
     @property
     def x_useful(self) -> float:
@@ -100,11 +115,47 @@ class MeshConfig:
         return self.nx + self.nx_sponge + 1, self.ny + 1
 
 
+_RAMP = 8
+
+
+def capped_y_widths(c: MeshConfig) -> np.ndarray:
+    """Cell widths of the capped y mesh of ``c`` (``c.dy_max`` set; see the module
+    docstring): ``ny`` widths summing to ``height``."""
+    w: list[float] = []
+    y = 0.0
+    while y < c.y_inner - 1e-12:
+        wj = min(c.dy_wall * c.y_ratio ** len(w), c.dy_max)
+        w.append(wj)
+        y += wj
+    n_out = c.ny - len(w)
+    rest = c.height - y
+    if n_out < 2 or n_out * c.dy_max >= rest:
+        raise FlowError(
+            f"capped y mesh: {len(w)} cells reach y_inner = {c.y_inner:g}, {n_out} left for "
+            f"{rest:.4g} delta0*: use more cells (ny) or a larger dy_max/y_ratio"
+        )
+
+    def outer(r: float) -> np.ndarray:
+        k = np.arange(1, n_out + 1)
+        ratios = 1.0 + (r - 1.0) * np.minimum(1.0, k / _RAMP)
+        return w[-1] * np.cumprod(ratios)
+
+    hi = 2.0
+    while outer(hi).sum() < rest:
+        hi *= 2.0
+    r = brentq(lambda r: outer(r).sum() - rest, 1.0, hi, xtol=1e-15, rtol=1e-15)
+    return np.concatenate([np.array(w), outer(r)])
+
+
 PROFILES: dict[str, MeshConfig] = {
     # tests: the base flow converges in a few seconds
     "coarse": MeshConfig("coarse", nx=240, nx_sponge=8, ny=64, dy_wall=0.03),
-    # second-mode wavelengths (16-30 delta0*) resolved by ~13-25 points with 4th-order FD
-    "default": MeshConfig("default", nx=1600, nx_sponge=24, ny=120, dy_wall=0.03),
+    # resolves the second mode and fits 16 GiB (docs/flow-ns.md, "Physics validation"):
+    # dx = 2.39 (~10 points per F = 0.237 wavelength), dy = 0.25 over 2.8 <= y <= 16;
+    # 388 416 unknowns, complex LU 4.3e8 entries, 9.1 GiB peak (Newton 5.9 GiB)
+    "default": MeshConfig(
+        "default", nx=800, nx_sponge=16, ny=120, dy_wall=0.03, dy_max=0.25, y_inner=16.0
+    ),
     # the paper's 3200 x 220 cells of the useful domain, 30 sponge cells
     "paper": MeshConfig("paper", nx=3200, nx_sponge=30, ny=220, dy_wall=0.015),
 }
@@ -136,9 +187,12 @@ class Mesh:
         xs = c.x_useful + np.cumsum(widths)
         xs[-1] = c.length
         x = np.concatenate([xu, xs])
-        ry = geometric_ratio(c.dy_wall, c.ny, c.height)
-        j = np.arange(c.ny + 1)
-        y = c.dy_wall * j if ry == 1.0 else c.dy_wall * (ry**j - 1.0) / (ry - 1.0)
+        if c.dy_max is None:
+            ry = geometric_ratio(c.dy_wall, c.ny, c.height)
+            j = np.arange(c.ny + 1)
+            y = c.dy_wall * j if ry == 1.0 else c.dy_wall * (ry**j - 1.0) / (ry - 1.0)
+        else:
+            y = np.concatenate([[0.0], np.cumsum(capped_y_widths(c))])
         y[-1] = c.height
         return cls(c, x, y)
 
@@ -148,7 +202,7 @@ class Mesh:
 
     @property
     def stretch_y(self) -> float:
-        """Geometric growth ratio of the y cells."""
+        """Geometric growth ratio of the y cells (of the plain geometric y mesh)."""
         return geometric_ratio(self.config.dy_wall, self.config.ny, self.config.height)
 
     @property

@@ -1,0 +1,461 @@
+"""Physics validation of the linearized Navier-Stokes model (issue 5, paper figure 3e):
+second-Mack-mode growth of the response to B_w against LLST, |T_zw| at the end of the
+domain over F, resolvent gains.
+
+Stages (``--stages``, comma separated; each reads what the earlier ones saved in ``--out``):
+
+* ``base``: Newton base flow (``solve_base_flow``, ``reuse_ratio = 0.3`` as ``mackopt flow
+  base``); ``OUT/base.npz`` is reused when it exists for the same mesh and NS settings.
+* ``growth``: one complex LU of ``i F I - A`` at ``--F`` (default 0.237), response to B_w
+  (``PAPER_BW``) at every wall point (``wall_pressure_jacobian``), ``-alpha~_i = d/dx
+  ln|p_w|`` (pointwise and averaged over ``--window`` delta0*), against the LLST second-mode
+  rate ``sigma = -alpha_i Re_delta0*/R`` [1/delta0*] (``mackopt.flow.growth``) over
+  ``--x-range``; ``OUT/growth.json``, ``OUT/growth.png``, ``OUT/pwall_F*.npz``.
+* ``sweep``: ``|T_zw|`` (wall pressure at ``--x-end`` and at the paper's z6) over ``--sweep-F``
+  (one complex LU each), ``OUT/sweep.json`` / ``sweep.png``.
+* ``resolvent``: optimal gain ``sigma_1`` (``resolvent_gain``, Chu norm, paper sub-domain)
+  at ``--resolvent-F``; ``OUT/resolvent.json``. With ``sweep`` the LU of a frequency in both
+  lists is shared. Both are resumable (frequencies already in the JSON are skipped).
+
+Every heavy step logs its time and the peak RSS of the process (``ru_maxrss``). Run with one
+thread per process (set below when not set) and ``MACKOPT_LU_MAX_GIB`` for the memory check.
+
+    python benchmarks/flow_physics.py --mesh 800,16,100 --out /tmp/flowphys/m800 \
+        --stages base,growth
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import sys
+import time
+from pathlib import Path
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import numpy as np  # noqa: E402
+import scipy.sparse as sp  # noqa: E402
+
+from mackopt.flow.forcing import (  # noqa: E402
+    PAPER_BW,
+    PAPER_SENSORS,
+    forcing_vector,
+    wall_pressure_jacobian,
+    wall_pressure_sensors,
+)
+from mackopt.flow.growth import (  # noqa: E402
+    llst_growth_rate,
+    log_growth_rate,
+    smoothed_log_amplitude,
+    windowed_growth_rate,
+)
+from mackopt.flow.mesh import Mesh, MeshConfig, mesh_profile  # noqa: E402
+from mackopt.flow.ns2d import NSConfig, NSOperator  # noqa: E402
+from mackopt.flow.steady import NewtonConfig, lu_factor, solve_base_flow  # noqa: E402
+
+
+def rss_gib() -> float:
+    """Peak resident set size of this process so far [GiB] (Linux: ru_maxrss in KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+
+
+def log(msg: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {msg} (peak RSS {rss_gib():.2f} GiB)", flush=True)
+
+
+def parse_mesh(args) -> MeshConfig:
+    if args.mesh:
+        parts = args.mesh.split(",")
+        nx, nxs, ny = (int(v) for v in parts[:3])
+        dyw = float(parts[3]) if len(parts) > 3 else 0.03
+        if len(parts) > 4:  # capped y mesh: DY_MAX[,Y_INNER]
+            dym = float(parts[4])
+            yin = float(parts[5]) if len(parts) > 5 else 16.0
+            return MeshConfig(f"m{nx}x{ny}c{dym:g}", nx=nx, nx_sponge=nxs, ny=ny, dy_wall=dyw,
+                              dy_max=dym, y_inner=yin)  # fmt: skip
+        return MeshConfig(f"m{nx}x{ny}", nx=nx, nx_sponge=nxs, ny=ny, dy_wall=dyw)
+    return mesh_profile(args.profile)
+
+
+def mesh_key(cfg: MeshConfig, ns: NSConfig) -> dict:
+    return {
+        "nx": cfg.nx, "nx_sponge": cfg.nx_sponge, "ny": cfg.ny, "dy_wall": cfg.dy_wall,
+        "dy_max": cfg.dy_max, "y_inner": cfg.y_inner,
+        "dissipation": ns.dissipation, "sponge_strength": ns.sponge_strength,
+    }  # fmt: skip
+
+
+def stage_base(op: NSOperator, out: Path, key: dict) -> tuple[np.ndarray, dict]:
+    path = out / "base.npz"
+    if path.exists():
+        with np.load(path, allow_pickle=False) as d:
+            stored = {"dy_max": None, "y_inner": 16.0} | json.loads(str(d["key"]))
+            if stored == key and d["z"].shape == (op.n,):
+                log(f"base flow read from {path}")
+                return np.array(d["z"]), json.loads((out / "base.json").read_text())
+        raise SystemExit(f"{path} belongs to another mesh/config: use another --out")
+    log(f"Newton base flow: {op.nx} x {op.ny} points, n = {op.n}")
+    t0 = time.perf_counter()
+
+    def progress(s):
+        log(f"  it {s.iteration}: max|N| = {s.res_max:.3e}, jacobian {s.t_jacobian:.1f} s, "
+            f"LU {s.t_lu:.1f} s, LU entries {s.lu_nnz:.3e}")  # fmt: skip
+
+    bf = solve_base_flow(op, NewtonConfig(reuse_ratio=0.3), progress=progress)
+    t = time.perf_counter() - t0
+    x = op.mesh.x
+    tw = bf.wall_temperature()
+    ds = bf.displacement_thickness()
+    ds_sim = op.base.delta_star * np.asarray(op.scales.lstar(x))
+    sel = (x >= 300.0) & (x <= op.mesh.config.x_useful)
+    err = ds[sel] / ds_sim[sel] - 1.0
+    summary = {
+        "n": op.n, "shape": [op.nx, op.ny], "residual_max": bf.residual_max,
+        "history_max_residual": [h.res_max for h in bf.history],
+        "lu_nnz": [h.lu_nnz for h in bf.history if h.lu_nnz],
+        "Tw_err_max": float(np.abs(tw[sel] / op.base.Tw_Te - 1.0).max()),
+        "delta_star_err_max": float(err[np.argmax(np.abs(err))]),
+        "delta_star_err_mean": float(err.mean()), "time_s": t, "peak_rss_gib": rss_gib(),
+    }  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez(path, z=bf.z, Q=bf.Q, x=x, y=op.mesh.y, Tw=tw, delta_star=ds,
+             delta_star_similarity=ds_sim, key=json.dumps(key))  # fmt: skip
+    (out / "base.json").write_text(json.dumps(summary, indent=1))
+    log(f"base flow: max|N| = {bf.residual_max:.2e}, {t:.0f} s, delta* error max "
+        f"{summary['delta_star_err_max']:+.2%} mean "
+        f"{summary['delta_star_err_mean']:+.2%}")  # fmt: skip
+    return bf.z, summary
+
+
+def complex_lu(A, F: float):
+    n = A.shape[0]
+    t0 = time.perf_counter()
+    lu = lu_factor((1j * F * sp.identity(n, format="csc", dtype=complex) - A).tocsc())
+    t = time.perf_counter() - t0
+    nnz = getattr(lu, "nnz", None)
+    log(f"complex LU at F = {F:g}: {t:.1f} s" + (f", {nnz:.3e} entries" if nnz else ""))
+    return lu, t
+
+
+def growth_compare(x, signal, F, x_range, windows, llst) -> dict:
+    """Pointwise and windowed -alpha~_i = d/dx ln|signal| vs the LLST sigma on x_range
+    (x > 0 and inside the useful domain only: the inlet value is prescribed, 0)."""
+    useful = (x > 0) & (x <= 1910.2)
+    xs, ps = x[useful], signal[useful]
+    sig = np.interp(xs, llst.x, llst.sigma)
+    m = (xs >= x_range[0]) & (xs <= x_range[1])
+    smax = float(np.nanmax(sig[m]))
+    strong = m & (sig >= 0.5 * smax)  # a ratio is meaningless near branch I (sigma = 0)
+    res = {"F": F, "x_range": list(x_range), "llst_sigma_max": smax,
+           "x_llst_max": float(xs[m][np.nanargmax(sig[m])]),
+           "x_strong": [float(xs[strong][0]), float(xs[strong][-1])]}  # fmt: skip
+    curves = {"x": xs.tolist(), "llst": sig.tolist(), "abs": np.abs(ps).tolist()}
+    rates = {"pointwise": log_growth_rate(xs, ps)}
+    for w in windows:
+        rates[f"window{w:g}"] = windowed_growth_rate(xs, ps, w)
+    for name, g in rates.items():
+        d = g[m] - sig[m]
+        ratio = g[strong] / sig[strong]
+        if not np.any(np.isfinite(g[m])):
+            continue
+        res[name] = {
+            "max_abs_diff_over_sigma_max": float(np.nanmax(np.abs(d)) / smax),
+            "rms_diff_over_sigma_max": float(np.sqrt(np.nanmean(d**2)) / smax),
+            "mean_diff_over_sigma_max": float(np.nanmean(d) / smax),
+            "ratio_range_strong": [float(np.nanmin(ratio)), float(np.nanmax(ratio))],
+            "ratio_mean_strong": float(np.nanmean(ratio)),
+            "max_ns": float(np.nanmax(g[m])),
+            "x_max_ns": float(xs[m][np.nanargmax(g[m])]),
+        }
+        curves[name] = np.nan_to_num(g, nan=0.0).tolist()
+    # integral check: N = ln|a(x2)/a(x1)| (ends: ln|a| smoothed over one wavelength, 25
+    # delta0*, against the outlet's grid-scale wave) vs int sigma dx; raw ends as well
+    wa = max(25.0, 3.0 * float(np.diff(xs).max()))  # >= 3 points on coarse test meshes
+    xi = np.linspace(*x_range, 1001)
+    sl = np.interp(xi, llst.x, llst.sigma)
+    res["ln_amplification_llst"] = float(np.trapezoid(sl, xi))
+    res["ln_amplification_ns"] = smoothed_log_amplitude(
+        xs, ps, x_range[1], wa
+    ) - smoothed_log_amplitude(xs, ps, x_range[0], wa)
+    i1, i2 = np.flatnonzero(m)[[0, -1]]
+    res["ln_amplification_ns_raw_ends"] = float(np.log(abs(ps[i2]) / abs(ps[i1])))
+    xa, xb = res["x_strong"]
+    res["ln_amplification_strong_ns"] = smoothed_log_amplitude(
+        xs, ps, xb, wa
+    ) - smoothed_log_amplitude(xs, ps, xa, wa)
+    xi = np.linspace(xa, xb, 1001)
+    res["ln_amplification_strong_llst"] = float(np.trapezoid(np.interp(xi, llst.x, llst.sigma), xi))
+    res["curves"] = curves
+    return res
+
+
+def u_at_height(op, z, q, y0: float) -> np.ndarray:
+    """Streamwise-velocity perturbation u'(x, y0) of the unknown vector q (linear in y)."""
+    from mackopt.flow.resolvent import conservative_to_primitive
+
+    w = conservative_to_primitive(op, op.full_state(z)) @ q
+    full = np.zeros(op.nx * op.ny * 4, dtype=complex)
+    full[op.idx] = w
+    u = full.reshape(op.nx, op.ny, 4)[..., 1]
+    y = op.mesh.y
+    j = int(np.searchsorted(y, y0)) - 1
+    t = (y0 - y[j]) / (y[j + 1] - y[j])
+    return (1 - t) * u[:, j] + t * u[:, j + 1]
+
+
+def report(tag: str, res: dict) -> None:
+    for name in [k for k in res if k == "pointwise" or k.startswith("window")]:
+        r = res[name]
+        log(f"{tag} {name}: max|diff|/sigma_max = {r['max_abs_diff_over_sigma_max']:.3f}, rms "
+            f"{r['rms_diff_over_sigma_max']:.3f}, mean {r['mean_diff_over_sigma_max']:+.3f}; "
+            f"ratio (sigma >= max/2, x {res['x_strong'][0]:.0f}-{res['x_strong'][1]:.0f}) "
+            f"{r['ratio_range_strong'][0]:.3f}..{r['ratio_range_strong'][1]:.3f} mean "
+            f"{r['ratio_mean_strong']:.3f}; max {r['max_ns']:.3e} at x = "
+            f"{r['x_max_ns']:.0f}")  # fmt: skip
+    log(f"{tag} ln amplification over {res['x_range']}: NS {res['ln_amplification_ns']:.3f} "
+        f"(raw ends {res['ln_amplification_ns_raw_ends']:.3f}), "
+        f"LLST {res['ln_amplification_llst']:.3f}; over x {res['x_strong']}: NS "
+        f"{res['ln_amplification_strong_ns']:.3f}, LLST {res['ln_amplification_strong_llst']:.3f}"
+        f" (LLST max {res['llst_sigma_max']:.4e} at x = {res['x_llst_max']:.0f})")  # fmt: skip
+
+
+def stage_growth(op, z, A, out: Path, args) -> dict:
+    B = forcing_vector(op, PAPER_BW).astype(complex)
+    t0 = time.perf_counter()
+    Cw = wall_pressure_jacobian(op, z)
+    log(f"wall-pressure rows: {Cw.shape}, {time.perf_counter() - t0:.1f} s")
+    x = op.mesh.x
+    xl = np.arange(max(300.0, args.x_range[0] - 400.0), 1910.2 + 1e-9, 10.0)
+    t0 = time.perf_counter()
+    llst = llst_growth_rate(args.F, xl, N=80)
+    t_llst = time.perf_counter() - t0
+    log(f"LLST second mode at F = {args.F}: {xl.size} stations, {t_llst:.1f} s")
+    qpath = out / f"response_F{args.F:g}.npy"
+    t_lu = t_solve = 0.0
+    if qpath.exists():
+        q = np.load(qpath)
+        log(f"response read from {qpath}")
+    else:
+        lu, t_lu = complex_lu(A, args.F)
+        t0 = time.perf_counter()
+        q = lu.solve(B)
+        t_solve = time.perf_counter() - t0
+        del lu
+        np.save(qpath, q)
+    pw = np.asarray(Cw @ q)
+    u17 = u_at_height(op, z, q, 1.7)
+    np.savez(out / f"pwall_F{args.F:g}.npz", x=x, pw=pw, u17=u17)
+    res = {"t_lu_s": t_lu, "t_solve_s": t_solve, "t_llst_s": t_llst, "peak_rss_gib": rss_gib(),
+           "llst": llst.to_dict()}  # fmt: skip
+    for tag, sgn in (("p_wall", pw), ("u_y1.7", u17)):
+        r = growth_compare(x, sgn, args.F, args.x_range, args.windows, llst)
+        report(tag, r)
+        res[tag] = r
+    (out / "growth.json").write_text(json.dumps(res, indent=1))
+    plot_growth(res, out / "growth.png", op.mesh.config.name)
+    return res
+
+
+def plot_growth(res: dict, path: Path, name: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(3, 1, figsize=(8, 10), constrained_layout=True, sharex=True)
+    for k, tag in enumerate(("p_wall", "u_y1.7")):
+        r = res[tag]
+        c = r["curves"]
+        x = np.array(c["x"])
+        ax[0].semilogy(x, c["abs"], label=f"|{tag}|")
+        a = ax[1 + k]
+        a.plot(x, c["pointwise"], lw=0.5, color="0.6", label=f"NS: d ln|{tag}|/dx")
+        for key in [kk for kk in c if kk.startswith("window")]:
+            a.plot(x, c[key], label=f"NS, slope over {key[6:]} delta0*")
+        a.plot(x, c["llst"], "k--", label="LLST second mode")
+        for v in r["x_range"]:
+            a.axvline(v, color="grey", lw=0.5)
+        s = r["llst_sigma_max"]
+        a.set_ylim(-0.8 * s, 1.6 * s)
+        a.set_ylabel("-alpha_i [1/delta0*]")
+        a.legend(fontsize=7, loc="lower right")
+    ax[0].set_title(f"response to B_w at F = {res['p_wall']['F']:g}, mesh {name}")
+    ax[0].legend()
+    ax[2].set_xlim(max(0.0, res["p_wall"]["x_range"][0] - 400), 1910.2)
+    ax[2].set_xlabel("x [delta0*]")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _peak(F: np.ndarray, mag: np.ndarray) -> tuple[float, float]:
+    """Sampled maximum and the vertex of the parabola in ln|.| through it and its two
+    neighbours (the sampled F when the maximum is at an end)."""
+    i = int(np.argmax(mag))
+    Fp = float(F[i])
+    if 0 < i < F.size - 1:
+        a, b, _ = np.polyfit(F[i - 1 : i + 2], np.log(mag[i - 1 : i + 2]), 2)
+        Fp = float(-b / (2 * a))
+    return float(F[i]), Fp
+
+
+def stage_frequencies(op, z, A, out: Path, args, resolvent: bool) -> dict:
+    """|T_zw| at --x-end and z6 over --sweep-F and, with ``resolvent``, the optimal gain at
+    --resolvent-F; one complex LU per frequency, shared by both (resumable: JSON files)."""
+    from mackopt.flow.resolvent import chu_norm, resolvent_gain
+
+    B = forcing_vector(op, PAPER_BW).astype(complex)
+    pos = {"x_end": args.x_end, "z6": PAPER_SENSORS["z6"]}
+    names, C = wall_pressure_sensors(op, z, pos)
+    spath, rpath = out / "sweep.json", out / "resolvent.json"
+    sw = json.loads(spath.read_text()) if spath.exists() else {"F": [], "T": [], "t_lu_s": []}
+    rs = json.loads(rpath.read_text()) if rpath.exists() else {"F": [], "gain": []}
+    rs.setdefault("t_arpack_s", []), rs.setdefault("n_apply", [])
+    norm = chu_norm(op, op.full_state(z)) if resolvent else None
+
+    def has(lst, F):
+        return any(abs(F - f) < 1e-12 for f in lst)
+
+    want_r = list(args.resolvent_F) if resolvent else []
+    for F in sorted(set(args.sweep_F) | set(want_r)):
+        need_t, need_r = not has(sw["F"], F), F in want_r and not has(rs["F"], F)
+        if not (need_t or need_r):
+            continue
+        lu, t = complex_lu(A, F)
+        if need_t:
+            T = np.asarray(C @ lu.solve(B)).ravel()
+            sw["F"].append(F)
+            sw["T"].append([[float(v.real), float(v.imag)] for v in T])
+            sw["t_lu_s"].append(t)
+            sw["names"], sw["positions"], sw["peak_rss_gib"] = names, pos, rss_gib()
+            spath.write_text(json.dumps(sw, indent=1))
+            mags = ", ".join(f"{n} {abs(v):.4e}" for n, v in zip(names, T, strict=True))
+            log(f"|T| at F = {F:g}: {mags}")
+        if need_r:
+            r = resolvent_gain(A, norm, F, k=1, lu=lu)
+            rs["F"].append(F)
+            rs["gain"].append(float(np.asarray(r.gains)[0]))
+            rs["t_arpack_s"].append(r.t_arpack)
+            rs["n_apply"].append(r.n_apply)
+            rs["peak_rss_gib"] = rss_gib()
+            rpath.write_text(json.dumps(rs, indent=1))
+            log(f"resolvent F = {F:g}: sigma_1 = {rs['gain'][-1]:.5g} (ARPACK {r.t_arpack:.0f} s, "
+                f"{r.n_apply} applications)")  # fmt: skip
+        del lu
+    res: dict = {}
+    if sw["F"]:
+        o = np.argsort(sw["F"])
+        F = np.array(sw["F"])[o]
+        T = np.array(sw["T"])[o]
+        mag = np.hypot(T[..., 0], T[..., 1])
+        sw["peak"] = {}
+        for k, n in enumerate(sw["names"]):
+            Fs, Fp = _peak(F, mag[:, k])
+            sw["peak"][n] = {"F_max_sampled": Fs, "F_peak_parabola": Fp,
+                             "T_max": float(mag[:, k].max())}  # fmt: skip
+            log(f"{n}: largest |T| at F = {Fs:g} (parabola {Fp:.4f}; paper 0.223, "
+                f"{Fp / 0.223 - 1:+.1%}), |T| = {mag[:, k].max():.4e}")  # fmt: skip
+        spath.write_text(json.dumps(sw, indent=1))
+        res["sweep"] = sw["peak"]
+    if rs["F"]:
+        o = np.argsort(rs["F"])
+        F = np.array(rs["F"])[o]
+        g = np.array(rs["gain"])[o]
+        rs["peaks"] = {}
+        for lo, hi, ref in ((0.0, 0.18, 0.118), (0.18, 1.0, 0.237)):
+            m = (F >= lo) & (F < hi)
+            if m.sum():
+                Fs, Fp = _peak(F[m], g[m])
+                rs["peaks"][str(ref)] = {"F_max_sampled": Fs, "F_peak_parabola": Fp,
+                                         "gain_max": float(g[m].max())}  # fmt: skip
+                log(f"resolvent peak near {ref}: F = {Fs:g} (parabola {Fp:.4f}, "
+                    f"{Fp / ref - 1:+.1%}), sigma_1 = {g[m].max():.5g}")  # fmt: skip
+        rpath.write_text(json.dumps(rs, indent=1))
+        res["resolvent"] = rs["peaks"]
+    _plot_frequencies(sw, rs, out / "sweep.png", op.mesh.config.name)
+    return res
+
+
+def _plot_frequencies(sw: dict, rs: dict, path: Path, name: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    if sw["F"]:
+        o = np.argsort(sw["F"])
+        F = np.array(sw["F"])[o]
+        T = np.array(sw["T"])[o]
+        for k, n in enumerate(sw["names"]):
+            ax[0].semilogy(F, np.hypot(T[:, k, 0], T[:, k, 1]), "o-",
+                           label=f"{n} (x = {sw['positions'][n]:g})")  # fmt: skip
+        ax[0].axvline(0.223, color="grey", lw=0.5, ls="--")
+        ax[0].set_xlabel("F")
+        ax[0].set_ylabel("|T_zw| (wall pressure / B_w)")
+        ax[0].legend()
+    if rs["F"]:
+        o = np.argsort(rs["F"])
+        ax[1].semilogy(np.array(rs["F"])[o], np.array(rs["gain"])[o], "o-")
+        for v in (0.118, 0.237):
+            ax[1].axvline(v, color="grey", lw=0.5, ls="--")
+        ax[1].set_xlabel("F")
+        ax[1].set_ylabel("sigma_1 (Chu / forcing)")
+    fig.suptitle(f"mesh {name}")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--profile", default="default", help="mesh profile (coarse|default|paper)")
+    p.add_argument("--mesh", help="custom mesh NX,NX_SPONGE,NY[,DY_WALL[,DY_MAX[,Y_INNER]]] "
+                   "(DY_MAX: capped y mesh; overrides --profile)")  # fmt: skip
+    p.add_argument("--out", type=Path, default=None, help="output folder")
+    p.add_argument("--stages", default="base,growth")
+    p.add_argument("--dissipation", type=float, default=NSConfig().dissipation)
+    p.add_argument("--F", type=float, default=0.237)
+    p.add_argument("--x-range", type=float, nargs=2, default=(1200.0, 1730.0))
+    p.add_argument("--windows", type=lambda s: [float(v) for v in s.split(",")],
+                   default=[25.0, 100.0],
+                   help="widths of the least-squares slope windows [delta0*]")  # fmt: skip
+    p.add_argument("--x-end", type=float, default=1900.0)
+    p.add_argument("--sweep-F", type=lambda s: [float(v) for v in s.split(",")],
+                   default=[0.18, 0.2, 0.21, 0.22, 0.23, 0.24, 0.25, 0.27])  # fmt: skip
+    p.add_argument("--resolvent-F", type=lambda s: [float(v) for v in s.split(",")],
+                   default=[0.1, 0.118, 0.14, 0.22, 0.237, 0.255])  # fmt: skip
+    args = p.parse_args(argv)
+    cfg = parse_mesh(args)
+    ns = NSConfig(dissipation=args.dissipation)
+    out = args.out or Path("benchmarks/results") / f"flow_physics_{cfg.name}"
+    out.mkdir(parents=True, exist_ok=True)
+    stages = args.stages.split(",")
+    log(f"mesh {cfg.name}: {cfg.nx}+{cfg.nx_sponge} x {cfg.ny}, dx = {cfg.dx:.3f}, "
+        f"dissipation {ns.dissipation}; stages {stages}; "
+        f"load {os.getloadavg()[0]:.2f}")  # fmt: skip
+    op = NSOperator(Mesh.build(cfg), config=ns)
+    z, base = stage_base(op, out, mesh_key(cfg, ns))
+    summary = {"mesh": mesh_key(cfg, ns) | {"name": cfg.name, "n": op.n}, "base": base}
+    if any(s in stages for s in ("growth", "sweep", "resolvent")):
+        t0 = time.perf_counter()
+        A = op.jacobian(z)
+        log(f"Jacobian at the base flow: nnz {A.nnz:.3e}, {time.perf_counter() - t0:.1f} s")
+        if "growth" in stages:
+            g = stage_growth(op, z, A, out, args)
+            summary["growth"] = {
+                tag: {k: v for k, v in g[tag].items() if k != "curves"}
+                for tag in ("p_wall", "u_y1.7")
+            }
+        if "sweep" in stages or "resolvent" in stages:
+            summary |= stage_frequencies(op, z, A, out, args, "resolvent" in stages)
+    summary["peak_rss_gib"] = rss_gib()
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    log(f"done; results in {out}/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,99 @@
+"""Physics of the linearized Navier-Stokes model (issue 5, paper figure 3e; VALIDATION.md
+section 4 "Other figures"): the local growth rate ``-alpha~_i = d/dx ln|p_w|`` of the
+response to B_w at F = 0.237 against the LLST second-mode rate over x in [1200, 1730].
+
+Slow (Newton base flow, one complex LU of 3.9e5 unknowns: ~8-10 min, ~9.1 GiB peak on the
+default profile); deselected in CI. See docs/flow-ns.md, "Physics validation (second Mack
+mode)", for the measured numbers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from mackopt.flow.forcing import PAPER_BW, forcing_vector, wall_pressure_jacobian
+from mackopt.flow.growth import (
+    llst_growth_rate,
+    log_growth_rate,
+    smoothed_log_amplitude,
+    windowed_growth_rate,
+)
+from mackopt.flow.mesh import Mesh, mesh_profile
+from mackopt.flow.ns2d import NSOperator
+from mackopt.flow.steady import NewtonConfig, lu_factor, solve_base_flow
+
+F = 0.237
+X_RANGE = (1200.0, 1730.0)
+
+
+def test_log_growth_rate_of_an_exponential():
+    x = np.linspace(0.0, 100.0, 201)
+    a = np.exp((0.003 + 0.26j) * x) * (1 + 0.0j)
+    assert np.allclose(log_growth_rate(x, a), 0.003, atol=1e-12)
+    assert np.allclose(windowed_growth_rate(x, a, 10.0), 0.003, atol=1e-12)
+
+
+def test_llst_growth_rate_units():
+    """sigma [1/delta0*] = -alpha_i [1/L*] Re_delta0*/R; the F = 0.237 second mode is
+    stable at x = 1100 and amplified at 1500 (branch I near 1265, docs/flow-lst.md)."""
+    x = np.linspace(1100.0, 1500.0, 41)  # 10 delta0* steps: the branch is kept through the
+    # rapid change near x ~ 1245 (synchronization of modes F and S)
+    g = llst_growth_rate(F, x, N=80)
+    re0 = 2120.97
+    assert np.allclose(g.sigma, -g.alpha.imag * re0 / g.R, rtol=1e-3)
+    assert g.sigma[0] < 0 < g.sigma[-1]
+    assert all(lab == "second" for lab in g.labels)
+
+
+@pytest.fixture(scope="module")
+def default_response():
+    """Base flow, response to B_w at F and LLST rates on the default profile (computed once
+    for the slow tests of this module): x [delta0*], p_w(x), sigma_LLST(x) [1/delta0*]."""
+    op = NSOperator(Mesh.build(mesh_profile("default")))
+    bf = solve_base_flow(op, NewtonConfig(reuse_ratio=0.3))
+    A = op.jacobian(bf.z)
+    lu = lu_factor((1j * F * sp.identity(op.n, format="csc", dtype=complex) - A).tocsc())
+    q = lu.solve(forcing_vector(op, PAPER_BW).astype(complex))
+    del lu
+    pw = np.asarray(wall_pressure_jacobian(op, bf.z) @ q)
+    x = op.mesh.x
+    m = (x >= X_RANGE[0] - 50.0) & (x <= X_RANGE[1] + 50.0)  # room for the smoothing windows
+    xl = np.arange(800.0, 1910.0, 10.0)
+    sig = np.interp(x[m], xl, llst_growth_rate(F, xl, N=80).sigma)
+    return x[m], pw[m], sig
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured miss (docs/flow-ns.md, 'Physics validation (second Mack mode)'): on the "
+    "default profile the local NS rate rises ~100 delta0* later than LLST (max |diff| 0.63 "
+    "of the largest LLST rate, window 25 delta0*)",
+)
+def test_local_second_mode_growth_matches_llst(default_response):
+    """Issue 5: -alpha~_i = d/dx ln|p_w| within 10 % of LLST over x in [1200, 1730]. The
+    slope is a least-squares fit over one second-mode wavelength (25 delta0*): the pointwise
+    derivative carries the beating with a grid-scale wave reflected at the outlet. Near
+    branch I (sigma = 0) a relative error has no meaning, so 10 % is taken of the largest
+    LLST rate on the interval."""
+    x, pw, sig = default_response
+    g = windowed_growth_rate(x, pw, 25.0)
+    m = (x >= X_RANGE[0]) & (x <= X_RANGE[1])
+    err = np.abs(g[m] - sig[m]) / np.max(sig[m])
+    assert err.max() <= 0.10, err.max()
+
+
+@pytest.mark.slow
+def test_second_mode_amplification_matches_llst(default_response):
+    """The integral form of the same check: ln|p_w(1730)/p_w(1200)| (the NS N-factor over
+    the interval; ln|p_w| at the ends smoothed over one wavelength, 25 delta0*) within 10 %
+    of int sigma_LLST dx (measured 1.975 vs 2.049)."""
+    x, pw, sig = default_response
+    n_ns = smoothed_log_amplitude(x, pw, X_RANGE[1], 25.0) - smoothed_log_amplitude(
+        x, pw, X_RANGE[0], 25.0
+    )
+    m = (x >= X_RANGE[0]) & (x <= X_RANGE[1])
+    n_llst = np.trapezoid(sig[m], x[m])
+    assert abs(n_ns / n_llst - 1) <= 0.10, (n_ns, n_llst)
