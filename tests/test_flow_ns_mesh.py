@@ -51,6 +51,12 @@ def test_default_profile_resolves_the_second_mode():
 def test_paper_profile_is_3200_by_220():
     cfg = PROFILES["paper"]
     assert (cfg.nx, cfg.ny, cfg.nx_sponge) == (3200, 220, 30)
+    m = Mesh.build(cfg)
+    dy = np.diff(m.y)
+    # at least twice default's resolution where the second mode peaks (y ~ 9-11)
+    inner = (m.y[:-1] >= 2.0) & (m.y[1:] <= 16.0)
+    assert np.allclose(dy[inner], 0.125) and m.y[-1] == 275.0
+    assert dy[0] == pytest.approx(0.015) and (dy[1:] / dy[:-1]).max() < 1.15
 
 
 def test_geometric_ratio_exact():

@@ -156,8 +156,12 @@ PROFILES: dict[str, MeshConfig] = {
     "default": MeshConfig(
         "default", nx=800, nx_sponge=16, ny=120, dy_wall=0.03, dy_max=0.25, y_inner=16.0
     ),
-    # the paper's 3200 x 220 cells of the useful domain, 30 sponge cells
-    "paper": MeshConfig("paper", nx=3200, nx_sponge=30, ny=220, dy_wall=0.015),
+    # the paper's 3200 x 220 cells of the useful domain, 30 sponge cells; y capped like
+    # default at half its width (the paper gives only the cell counts; a geometric y mesh
+    # would have dy = 0.31 at y = 10, coarser than default's 0.25 where the mode peaks)
+    "paper": MeshConfig(
+        "paper", nx=3200, nx_sponge=30, ny=220, dy_wall=0.015, dy_max=0.125, y_inner=16.0
+    ),
 }
 
 
