@@ -233,6 +233,8 @@ def _data() -> dict:
         ({"sensor_noise": 0.5, "noise_band": 0.0}, r"\[robustness\]\.noise_band: must be posit"),
         ({"sensor_noise": 0.5, "noise_band": "4"}, r"\[robustness\]\.noise_band: expected a num"),
         ({"noise_band": 4.0}, r"\[robustness\]\.noise_band: only used with sensor_noise"),
+        ({"sensor_noise": 0.5, "noise_rms": 0.1}, r"\.noise_rms: give sensor_noise or noise_rms"),
+        ({"noise_rms": -0.1}, r"\[robustness\]\.noise_rms: expected a finite number >= 0"),
         ({"sensor_nosie": 0.5}, r"\[robustness\]\.sensor_nosie: unknown key \(did you mean"),
     ],
 )
@@ -261,3 +263,22 @@ def test_robustness_table_parsed_and_plant_checked(tmp_path):
     mini["robustness"] = {"sensor_noise": 0.5}
     with pytest.raises(ProblemError, match=r"\[robustness\]\.sensor_noise: needs a noise-ampl"):
         parse_problem(mini, file="m.toml", base=PROBLEMS)
+
+
+def test_absolute_noise_rms_equals_the_fraction(runs):
+    """``noise_rms = fraction x rms(y_0)`` reproduces the ``sensor_noise`` study exactly (the
+    same report code path with the noise level given instead of derived)."""
+    from mackopt.analysis.report import sensor_noise_study
+
+    pf = parse_problem(_data(), file="p.toml", base=PROBLEMS)
+    K = _K(runs["noisy"]["controller"])
+    plant, setup = pf.problem.plant, pf.romset.setup
+    a, _ = sensor_noise_study(plant, setup, {"s": K}, 0.5, 4.0)
+    b, _ = sensor_noise_study(plant, setup, {"s": K}, None, 4.0, noise_rms=a["noise_rms"])
+    assert b["noise_rms"] == a["noise_rms"] and b["fraction"] == pytest.approx(0.5, rel=1e-12)
+    assert b["given"] == "noise_rms" and a["given"] == "fraction"
+    ra, rb = a["controllers"]["s"]["rom"], b["controllers"]["s"]["rom"]
+    assert rb["u_rms_noisy"] == pytest.approx(ra["u_rms_noisy"], rel=1e-12)
+    pf2 = parse_problem({**_data(), "robustness": {"noise_rms": 0.25}}, file="p.toml",
+                        base=PROBLEMS)  # fmt: skip
+    assert pf2.robustness.noise_rms == 0.25 and pf2.robustness.sensor_noise is None

@@ -497,7 +497,7 @@ def sensor_noise_study(
     plant: LFTPlant,
     setup: str,
     controllers: dict[str, control.StateSpace],
-    fraction: float,
+    fraction: float | None,
     band: float | None = None,
     full: FullModel | None = None,
     sensors: Sequence[str] = (),
@@ -505,6 +505,7 @@ def sensor_noise_study(
     profile_x: Sequence[float] | None = None,
     stable_override: dict[str, bool | None] | None = None,
     options: Any = None,
+    noise_rms: float | None = None,
 ) -> tuple[dict, dict]:
     """The noisy-estimation-sensor study of the paper (section "performance robustness",
     figure 11): white noise ``n`` on the measurement, ``y_m = y + n``, of r.m.s.
@@ -527,14 +528,20 @@ def sensor_noise_study(
     ``stable_override``: label -> the report's verdict on frequency data (which may be
     undetermined where the data's own Nyquist count is not).
 
+    ``noise_rms``: the noise r.m.s. itself instead of ``fraction`` (None); the fraction is
+    then reported as ``noise_rms / rms(y_0)``.
+
     Returns the ``result.json`` part (``robustness.sensor_noise``) and the figure data
     (label -> the PSD-carrying evaluation; the profile)."""
     from ..flow.evaluate import evaluate_responses
     from ..flow.gas import FlowError
 
-    f = float(fraction)
+    if (fraction is None) == (noise_rms is None):
+        raise ReportError("give the sensor-noise fraction or noise_rms (one of them)")
+    f = float(fraction if fraction is not None else noise_rms)
     if not (np.isfinite(f) and f >= 0):
-        raise ReportError(f"the sensor-noise fraction must be finite and >= 0, got {fraction}")
+        what = "fraction" if fraction is not None else "noise_rms"
+        raise ReportError(f"the sensor-noise {what} must be finite and >= 0, got {f}")
     if not controllers:
         raise ReportError("the sensor-noise study needs at least one controller")
     is_frd = full is not None and full.kind == "frequency-data"
@@ -560,7 +567,11 @@ def sensor_noise_study(
             raise ReportError(f"full model {full.path}: {exc}") from None
         y0_full = float(ev0.rms["y_from_w_open"])
     y0 = y0_full if y0_full is not None else y0_rom
-    sigma = f * y0
+    if noise_rms is not None:
+        sigma = float(noise_rms)
+        f = sigma / y0 if y0 > 0 else float("nan")
+    else:
+        sigma = f * y0
     notes = []
     if is_frd and B > full.blocks.omegas[-1] * (1 + 1e-12):
         notes.append(
@@ -665,6 +676,7 @@ def sensor_noise_study(
             table2[label] = row
     doc = {
         "fraction": f,
+        "given": "noise_rms" if noise_rms is not None else "fraction",
         "band": B,
         "band_source": source,
         "reference": "full model" if y0_full is not None else "ROM",
@@ -1195,9 +1207,12 @@ def write_report(
     # -- noisy estimation sensor (the paper's performance-robustness study)
     noise_doc, noise_figs = None, None
     rob = getattr(pf, "robustness", None)
-    if rob is not None and rob.sensor_noise is not None and noise_amp:
+    if rob is not None and (rob.sensor_noise, rob.noise_rms) != (None, None) and noise_amp:
         t = time.perf_counter()
-        say(f"sensor noise: {rob.sensor_noise:g} x the uncontrolled r.m.s. of y ...")
+        if rob.sensor_noise is not None:
+            say(f"sensor noise: {rob.sensor_noise:g} x the uncontrolled r.m.s. of y ...")
+        else:
+            say(f"sensor noise: r.m.s. {rob.noise_rms:g} ...")
         ctrls = {"structured": K, **({"lqg": K_lqg} if K_lqg is not None else {})}
         prof_x = None
         if fm is not None and fm.kind == "ginzburg-landau" and (full_doc or {}).get("profile"):
@@ -1207,7 +1222,7 @@ def write_report(
         noise_doc, noise_figs = sensor_noise_study(
             plant, setup, ctrls, rob.sensor_noise, rob.noise_band, fm, sensors,
             positions or (fm.positions if fm is not None else None), prof_x, override,
-            prob.options,
+            prob.options, noise_rms=rob.noise_rms,
         )  # fmt: skip
         warnings += [f"{pf.path}: [robustness]: {m}" for m in noise_doc["warnings"]]
         timings["sensor_noise_s"] = time.perf_counter() - t

@@ -87,7 +87,7 @@ _GL_FLOAT_KEYS = ("U", "c_u", "c_d", "mu0", "mu2", "b", "sigma", "x_w", "x_u", "
 _GL_KEYS = ("n", "x_z", "sensors", *_GL_FLOAT_KEYS)
 _FRD_KEYS = ("path", "plant_unstable")
 _FULL_MODEL_KEYS = ("kind", "setup", *_FRD_KEYS, *_GL_KEYS)
-_ROBUSTNESS_KEYS = ("sensor_noise", "noise_band")
+_ROBUSTNESS_KEYS = ("sensor_noise", "noise_rms", "noise_band")
 
 
 class ProblemError(ValueError):
@@ -151,11 +151,14 @@ class RobustnessSpec:
     ``|omega| <= noise_band``; None: no noise study (0 is allowed: the study with zero noise).
     ``noise_band``: that band in rad per time unit of the ROM set (None: the report's
     default, the frequency-data grid's last frequency, else the upper end of the report's
-    frequency grid). See docs/problem-files.md.
+    frequency grid). ``noise_rms``: instead of ``sensor_noise``, the noise r.m.s. itself
+    (in the units of ``y``, over the same band), e.g. the paper's 50 % of the uncontrolled
+    r.m.s. of ``y_fb`` for the feedforward set-up as well. See docs/problem-files.md.
     """
 
     sensor_noise: float | None = None
     noise_band: float | None = None
+    noise_rms: float | None = None
 
 
 @dataclass
@@ -1037,18 +1040,29 @@ def _load_robustness(ctx: _Ctx, data: Mapping, plant: LFTPlant) -> RobustnessSpe
                 f"{where}.sensor_noise",
                 f"must be finite and >= 0 (a fraction of the uncontrolled r.m.s. of y), got {v}",
             )
+    absolute = None
+    if "noise_rms" in t:
+        if noise is not None:
+            raise ctx.error(f"{where}.noise_rms", "give sensor_noise or noise_rms, not both")
+        v = t["noise_rms"]
+        if not _is_number(v) or not math.isfinite(float(v)) or float(v) < 0:
+            raise ctx.error(
+                f"{where}.noise_rms",
+                f"expected a finite number >= 0 (the noise r.m.s. in the units of y), got {v!r}",
+            )
+        absolute = float(v)
     band = _get_float(ctx, t, "noise_band", where, None, positive=True)
-    if band is not None and noise is None:
-        raise ctx.error(f"{where}.noise_band", "only used with sensor_noise")
-    if noise is not None:
+    if band is not None and noise is None and absolute is None:
+        raise ctx.error(f"{where}.noise_band", "only used with sensor_noise or noise_rms")
+    if noise is not None or absolute is not None:
         missing = [c for c in ("S", "KS") if c not in plant.channels]
         if missing:
             raise ctx.error(
-                f"{where}.sensor_noise",
+                f"{where}.{'sensor_noise' if noise is not None else 'noise_rms'}",
                 "needs a noise-amplifier plant (a [plant].romset, or channels S and KS: the "
                 f"sensor noise n and the control u); this plant has no channels {missing}",
             )
-    return RobustnessSpec(sensor_noise=noise, noise_band=band)
+    return RobustnessSpec(sensor_noise=noise, noise_band=band, noise_rms=absolute)
 
 
 # ---------------------------------------------------------------------------- entry points
