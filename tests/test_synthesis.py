@@ -307,6 +307,39 @@ def test_controller_max_frequency_bounds_the_controller_poles():
     assert np.all(r.theta[: st.n_a] >= lb[: st.n_a] - 1e-9)
 
 
+def test_disk_max_frequency_certificate():
+    """The disk form: no box bounds on Ak, a warm start that satisfies the certificate
+    rho^2 Q - Ak Q Ak' = M M' (Q = I + L L') to rounding, and a solved controller with
+    spectral radius <= rho; a bad form is an error."""
+    plant = small_noise_amplifier().plant()
+    st = ControllerStructure("tridiagonal", 3, 1, 1, True)
+    prob = SynthesisProblem(
+        plant,
+        st,
+        [Requirement("h2", "z2")],
+        controller_stable=True,
+        options=SolverOptions(controller_max_frequency=2.0, max_frequency_form="disk",
+                              max_iter=100),
+    )  # fmt: skip
+    solver = SynthesisSolver(prob)
+    assert np.all(np.isinf(solver.ubx[: st.n_a]))
+    th0 = solver.initial_point(0, 0)
+    x0, _ = solver._warm(th0, solver.grid_slots())
+    ltri, rho = solver._disk
+    m = len(ltri)
+    L, M = np.zeros((3, 3)), np.zeros((3, 3))
+    for k, (i, j) in enumerate(ltri):
+        L[i, j], M[i, j] = x0[-2 * m + k], x0[-m + k]
+    Ak = solver.controller(th0).A
+    Q = np.eye(3) + L @ L.T
+    assert np.abs(rho**2 * Q - Ak @ Q @ Ak.T - M @ M.T).max() <= 1e-9 * rho**2 * np.abs(Q).max()
+    r = solver.solve(th0)
+    assert r.verified
+    assert np.max(np.abs(np.linalg.eigvals(r.controller.A))) <= 2.0 * (1 + 1e-6)
+    with pytest.raises(RequirementError, match="max_frequency_form"):
+        SolverOptions(max_frequency_form="circle")
+
+
 # --------------------------------------------------------------------------- numerics
 def test_poles_at_rounding_distance_from_the_axis_are_not_stable():
     """A near-cancellation at s = -1e-14 (measured on a full-order H2 start: the Lyapunov

@@ -454,7 +454,9 @@ class SynthesisSolver:
         lbx_parts: list[np.ndarray] = []
         ubx_parts: list[np.ndarray] = []
         self.max_frequency = self._max_frequency()
-        lb, ub = s.bounds(problem.controller_stable, opts.controller_margin, self.max_frequency)
+        disk = self.max_frequency is not None and opts.max_frequency_form == "disk" and s.n_a
+        box = None if disk else self.max_frequency
+        lb, ub = s.bounds(problem.controller_stable, opts.controller_margin, box)
         lbx_parts.append(lb)
         ubx_parts.append(ub)
 
@@ -643,6 +645,27 @@ class SynthesisSolver:
             p_parts += [ls, lq]
             add_g(res, 0.0, 0.0)
             self._cert = (ltri, len(ltri))
+
+        # ---------------- controller poles in the disk |s| <= rho: rho^2 Q - Ak Q Ak' = M M'
+        # with Q = I + L L' (a closed feasible set: the bound itself is attainable)
+        self._disk = None
+        if disk:
+            n = s.order
+            ltri = [(i, j) for i in range(n) for j in range(i + 1)]
+            rho = float(self.max_frequency)
+            lv = ca.SX.sym("Ld", len(ltri))
+            mv = ca.SX.sym("Md", len(ltri))
+            L, M = ca.SX(n, n), ca.SX(n, n)
+            for k, (i, j) in enumerate(ltri):
+                L[i, j] = lv[k]
+                M[i, j] = mv[k]
+            Q = ca.SX.eye(n) + ca.mtimes(L, L.T)
+            R = rho**2 * Q - ca.mtimes(ca.mtimes(Ak, Q), Ak.T) - ca.mtimes(M, M.T)
+            x_parts += [lv, mv]
+            lbx_parts += [np.full(len(ltri), -np.inf), np.full(len(ltri), -np.inf)]
+            ubx_parts += [np.full(len(ltri), np.inf), np.full(len(ltri), np.inf)]
+            add_g(ca.vertcat(*[R[i, j] for (i, j) in ltri]) / rho**2, 0.0, 0.0)
+            self._disk = (ltri, rho)
 
         if tau is not None:
             f = tau
@@ -1109,6 +1132,21 @@ class SynthesisSolver:
             lq = np.ones(len(ltri))
             x_parts.append(np.array([L0[i, j] for i, j in ltri]) / ls)
             p_parts += [ls, lq]
+        if self._disk is not None:
+            ltri, rho = self._disk
+            Ak = np.asarray(K.A)
+            n = Ak.shape[0]
+            r0 = max(np.max(np.abs(np.linalg.eigvals(Ak))), 1e-12)
+            As = Ak / max(rho, 1.05 * r0)  # outside the disk: a certificate of a larger one
+            X = sla.solve_discrete_lyapunov(As, np.eye(n))
+            X = (X + X.T) / 2
+            Q0 = X / np.linalg.eigvalsh(X)[0]
+            Lq = np.linalg.cholesky(Q0 - np.eye(n) + 1e-9 * np.eye(n))
+            Rm = rho**2 * Q0 - Ak @ Q0 @ Ak.T
+            ev, V = np.linalg.eigh((Rm + Rm.T) / 2)
+            Mq = np.linalg.qr((V * np.sqrt(np.maximum(ev, 0.0))).T)[1].T
+            x_parts.append(np.array([Lq[i, j] for i, j in ltri]))
+            x_parts.append(np.array([Mq[i, j] for i, j in ltri]))
         return np.concatenate(x_parts), np.concatenate(p_parts)
 
     def _bounds(self, tracks: dict[str, list[float]]) -> tuple[np.ndarray, ...]:

@@ -142,8 +142,13 @@ class SolverOptions:
     time limit of one IPOPT solve (s). ``restarts``: re-solves from the start's initial
     controller when IPOPT stops without converging (``max_iter`` per cold solve, half of it
     per warm re-solve), with the local peaks of the stalled iterate added to the grid.
-    ``controller_max_frequency``: bound (rad/s) on the controller's pole magnitudes through
-    bounds on Ak (like systune's MaxFrequency); None (default) or 0: no bound.
+    ``controller_max_frequency``: bound (rad/s) on the controller's pole magnitudes (like
+    systune's MaxFrequency); None (default) or 0: no bound. ``max_frequency_form``: how it
+    is imposed: ``"box"`` (default), simple bounds on the entries of Ak (Gershgorin; cheap
+    but much tighter than the disk), or ``"disk"``, the certificate
+    ``rho^2 Q - Ak Q Ak' = M M'`` with ``Q = I + L L'`` (L, M lower-triangular unknowns): the
+    controller's spectral radius is at most ``rho`` and the feasible set is closed, so a
+    bound-limited optimum is attained (docs/synthesis.md).
     ``hinf_lift``: the controller's response on the grid as lifted unknowns
     ``X_k = (j w_k I - Ak)^-1 Bk`` (default) or by symbolic elimination.
     ``track_peaks``: per H-infinity requirement with one input or one output, the number of
@@ -158,6 +163,7 @@ class SolverOptions:
     max_wall_time_s: float = 120.0
     restarts: int = 2
     controller_max_frequency: float | None = None
+    max_frequency_form: str = "box"
     hinf_lift: bool = True
     track_peaks: int = 4
     track_window: float = 0.1
@@ -181,6 +187,10 @@ class SolverOptions:
             )
         if self.hessian not in ("exact", "limited-memory"):
             raise RequirementError("hessian must be 'exact' or 'limited-memory'")
+        if self.max_frequency_form not in ("box", "disk"):
+            raise RequirementError(
+                f"max_frequency_form must be 'box' or 'disk', got {self.max_frequency_form!r}"
+            )
         if self.track_peaks < 0:
             raise RequirementError("track_peaks must be >= 0")
         if not 0 < self.track_window < 1:
