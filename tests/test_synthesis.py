@@ -288,18 +288,20 @@ def test_bad_input_errors_name_the_problem():
         )
 
 
+def _max_frequency_solver(form: str) -> tuple[SynthesisSolver, ControllerStructure]:
+    """Order-3 tridiagonal stable controller on the small noise amplifier, |s| <= 2."""
+    st = ControllerStructure("tridiagonal", 3, 1, 1, True)
+    opts = SolverOptions(controller_max_frequency=2.0, max_frequency_form=form, max_iter=100)
+    prob = SynthesisProblem(
+        small_noise_amplifier().plant(), st, [Requirement("h2", "z2")],
+        controller_stable=True, options=opts,
+    )  # fmt: skip
+    return SynthesisSolver(prob), st
+
+
 def test_controller_max_frequency_bounds_the_controller_poles():
     """Bounds on Ak from the max-frequency option keep every pole inside |s| <= w_max."""
-    plant = small_noise_amplifier().plant()
-    st = ControllerStructure("tridiagonal", 3, 1, 1, True)
-    prob = SynthesisProblem(
-        plant,
-        st,
-        [Requirement("h2", "z2")],
-        controller_stable=True,
-        options=SolverOptions(controller_max_frequency=2.0, max_iter=100),
-    )
-    solver = SynthesisSolver(prob)
+    solver, st = _max_frequency_solver("box")
     lb, ub = solver.lbx[: st.n_params], solver.ubx[: st.n_params]
     assert np.all(ub[: st.n_a] == pytest.approx(2.0 / 3)) and np.all(np.isinf(ub[st.n_a :]))
     r = solver.solve(solver.initial_point(0, 0))
@@ -311,17 +313,7 @@ def test_disk_max_frequency_certificate():
     """The disk form: no box bounds on Ak, a warm start that satisfies the certificate
     rho^2 Q - Ak Q Ak' = M M' (Q = I + L L') to rounding, and a solved controller with
     spectral radius <= rho; a bad form is an error."""
-    plant = small_noise_amplifier().plant()
-    st = ControllerStructure("tridiagonal", 3, 1, 1, True)
-    prob = SynthesisProblem(
-        plant,
-        st,
-        [Requirement("h2", "z2")],
-        controller_stable=True,
-        options=SolverOptions(controller_max_frequency=2.0, max_frequency_form="disk",
-                              max_iter=100),
-    )  # fmt: skip
-    solver = SynthesisSolver(prob)
+    solver, st = _max_frequency_solver("disk")
     assert np.all(np.isinf(solver.ubx[: st.n_a]))
     th0 = solver.initial_point(0, 0)
     x0, _ = solver._warm(th0, solver.grid_slots())
