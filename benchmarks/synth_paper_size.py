@@ -669,6 +669,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="smoke check (< 3 min): 3 starts (IPOPT capped at 20 s per solve, loop budget 60 s), "
         "no batch, capped formulations at 60 s run side by side",
     )
+    p.add_argument(
+        "--solver-options",
+        type=json.loads,
+        default={},
+        metavar="JSON",
+        help="extra SolverOptions of the default formulation, e.g. "
+        '\'{"controller_max_frequency": 10, "max_frequency_form": "disk"}\' (a different '
+        "problem: the targets are for the problem without them)",
+    )
     p.add_argument("--out", type=Path, default=None, help=f"JSON output (default {DEFAULT_OUT})")
     p.add_argument("-v", "--verbose", action="store_true", help="one line per batch start")
     p.add_argument("--_child", help=argparse.SUPPRESS)
@@ -706,6 +715,9 @@ def main(argv: list[str] | None = None) -> int:
 
     _log(f"building the default formulation ({DEFAULT_FORMULATION})")
     opts = {"ipopt": {"max_wall_time": args.start_cap_s}} if args.start_cap_s else {}
+    opts.update(args.solver_options)
+    if args.solver_options:
+        _log(f"extra solver options (not the benchmark's problem): {args.solver_options}")
     problem = paper_size_problem(DEFAULT_FORMULATION, **opts)
     solver = SynthesisSolver(problem)
     builds: dict[str, float | None] = {DEFAULT_FORMULATION: solver.build_time_s}
@@ -732,6 +744,7 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "benchmark": "synth_paper_size",
         "problem": _problem_info(),
+        "extra_solver_options": args.solver_options,
         "environment": _environment(),
         "settings": {
             "quick": args.quick,
