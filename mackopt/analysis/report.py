@@ -533,7 +533,7 @@ def sensor_noise_study(
 
     Returns the ``result.json`` part (``robustness.sensor_noise``) and the figure data
     (label -> the PSD-carrying evaluation; the profile)."""
-    from ..flow.evaluate import evaluate_responses
+    from ..flow.evaluate import evaluate_responses, noise_psd
     from ..flow.gas import FlowError
 
     if (fraction is None) == (noise_rms is None):
@@ -684,7 +684,7 @@ def sensor_noise_study(
         "y_open_rms_rom": y0_rom,
         "y_open_rms_full": y0_full,
         "noise_rms": sigma,
-        "noise_psd": float(np.pi * sigma**2 / B),
+        "noise_psd": noise_psd(B, sigma, B)[0],
         "convention": (
             "y_m = y + n, u = K y_m; w unit white noise (two-sided PSD 1 per rad/s); n white, "
             "band-limited to |omega| <= band, two-sided PSD pi noise_rms^2/band per rad/s; "
