@@ -111,8 +111,8 @@ def test_feedforward_controller_reduces_z_on_the_full_model(chain):
 
 
 def test_feedback_controller_keeps_S_below_2_on_the_full_model(chain):
-    """Measured: closed loop stable (max Re -0.081), ||S||inf = 1.869 < 2 on the full model
-    (ROM 1.871), H2 of z1 2.458 -> 0.770 (ratio 0.313; the ROM predicted 0.919 of 2.558)."""
+    """Measured: closed loop stable (max Re -0.088), ||S||inf = 1.790 < 2 on the full model
+    (ROM 1.793), H2 of z1 2.458 -> 0.775 (ratio 0.315; the ROM predicted 0.816 of 2.340)."""
     c = chain["feedback"]
     ev = c["ev"]
     assert c["batch"].best_verified is not None
@@ -128,8 +128,8 @@ def test_feedback_controller_keeps_S_below_2_on_the_full_model(chain):
 @pytest.mark.parametrize("setup", SETUPS)
 def test_lqg_matches_the_full_order_h2_optimum(chain, setup):
     """LQG on the ROM plant (channels z1 and KS: unit control penalty and sensor noise)
-    equals the Riccati H2 optimum of that plant (measured 2e-14) and sb10hd's; on the full
-    model its H2 is within 0.5 % (feedback; the ROM's 4 % error of W_y T_zy) and 2e-6
+    equals the Riccati H2 optimum of that plant (measured 1e-14) and sb10hd's; on the full
+    model its H2 is within 0.6 % (feedback; the ROM's 5 % error of W_y T_zy) and 2e-6
     (feedforward) of the full-order optimum of the 440-state model."""
     c = chain[setup]
     plant = c["problem"].plant
@@ -217,7 +217,7 @@ def test_cli_gl_romset_and_evaluate(chain, tmp_path, capsys):
     out = tmp_path / "fb.npz"
     assert main(["gl", "romset", "--setup", "feedback", "--out", str(out), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert doc["total_order"] == RomSet.load(out).total_order == 29
+    assert doc["total_order"] == RomSet.load(out).total_order == 26
     assert "gl romset" in RomSet.load(out).provenance["command"]
     rec = tmp_path / "summary.json"
     rec.write_text(json.dumps({"best_verified": chain["feedback"]["batch"].best_verified}))

@@ -10,6 +10,7 @@ import pytest
 
 from mackopt.ident import IdentConfig, IdentData, IdentError, identify
 from mackopt.ident.synthetic import data_from_romset
+from mackopt.ident.weights import WyConfig
 from mackopt.romset import RomSet
 from mackopt.synthesis.testcases import h2_norm, small_noise_amplifier
 
@@ -171,3 +172,27 @@ def test_no_silent_garbage_models(tmp_path):
     noise = 1e-3 * np.random.default_rng(1).standard_normal((2, 600))
     with pytest.raises(IdentError, match=r"z_u\[z1\]: the response never rises above the noise"):
         identify(_load(tmp_path, z_u=noise))
+
+
+def test_noncausal_apparent_response_takes_tau_zy_from_the_onsets():
+    """T_yw with the all-pass factor (1 - 10 s)/(1 + 10 s): T_zy~ = T_zw / T_yw has the
+    anti-causal pole s = 0.1 (time constant 10), whose part before t = 0 (the delay between
+    the sensors is 10) is dropped; its onset is meaningless, and tau_zy comes from the
+    onsets of z_w and y_w instead, recorded as such."""
+    from mackopt.ident.synthetic import delayed_impulse
+
+    dt, n = 0.25, 1600
+    s = control.tf("s")
+    Tyw = control.ss((1 - 10 * s) / ((1 + 10 * s) * (s + 1) ** 2))
+    Tzw = control.ss(1 / ((s + 1) ** 2 * (s / 3 + 1)))
+    y_w = delayed_impulse(Tyw, n, dt, 10.0)
+    z_w = delayed_impulse(Tzw, n, dt, 20.0)[None]
+    z_u = delayed_impulse(control.ss(1 / (s + 1) ** 2), n, dt, 25.0)[None]
+    y_u = delayed_impulse(control.ss(1 / (s + 1) ** 2), n, dt, 5.0)
+    data = IdentData(dt, y_w, z_w, z_u, y_u, ["z1"], "feedback")
+    res = identify(data, IdentConfig(order=3, wy=WyConfig(tol=0.05)))
+    doc = res.to_dict()["bookkeeping"]["z1"]
+    assert res.apparent_noncausal["z1"] > 0.01
+    assert doc["tau_zy_from"].startswith("onsets of z_w and y_w")
+    assert abs(doc["tau_zy"] - 10.0) <= 2 * dt
+    assert abs(doc["removed"] - 10.0) <= 2 * dt  # min(tau_zy, tau_zu = 25)

@@ -146,6 +146,30 @@ def test_shipped_example(frd):
     assert d["h2_ratio"]["z1"] == pytest.approx(ref.h2_ratio["z1"], rel=1e-4)
 
 
+def test_table2_span_of_all_the_sets_sensors(frd):
+    """A design on a subset of the sensors gets the paper's Table 2 quantity over the span of
+    the given span sensors (sorted by x), normalized by the first of them, and the largest
+    value over the sensors used over the same reference (``table2_used``)."""
+    pf = load_problem_file(PROBLEMS / "gl_feedback_frd.toml")
+    fm = load_full_model(pf.full_model)
+    K = _K(_doc(frd["feedback"])["controller"])
+    G = loop_plant(pf.problem.plant)
+    d, ev = frequency_data_evaluation(fm, K, ["z1"], G, span_sensors=["probe9", "probe2"])
+    i2, i9 = ev.names.index("probe2"), ev.names.index("probe9")
+    assert ev.x[i2] < ev.x[i9]
+    t2 = d["table2"]
+    assert t2["reference"] == "probe2" and t2["x_range"] == [ev.x[i2], ev.x[i9]]
+    sel = (ev.x >= ev.x[i2]) & (ev.x <= ev.x[i9])
+    assert t2["closed"] == pytest.approx(np.max(ev.h2_closed[sel]) / ev.h2_open[i2], rel=1e-12)
+    iz = ev.names.index("z1")
+    used = d["table2_used"]
+    assert used["closed"] == pytest.approx(ev.h2_closed[iz] / ev.h2_open[i2], rel=1e-12)
+    d0, _ = frequency_data_evaluation(fm, K, ["z1"], G)  # default: the problem's sensors
+    assert d0["table2"]["reference"] == "z1" and d0["table2_used"]["closed"] == pytest.approx(
+        d0["h2_ratio"]["z1"], rel=1e-12
+    )
+
+
 def test_short_grid_is_undetermined_with_warnings(frd, tmp_path, capsys):
     """Data on [0, 0.3] only (the ROM band reaches 1.5): the ROM's loop gain beyond the grid
     contradicts the small-gain closure, so the verdict is undetermined (not 'stable'), the

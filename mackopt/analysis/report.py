@@ -321,6 +321,7 @@ def frequency_data_evaluation(
     sensors: Sequence[str],
     rom_loop: control.StateSpace | None = None,
     end_gain: float = 0.5,
+    span_sensors: Sequence[str] | None = None,
 ) -> tuple[dict, Any]:
     """The closed loop ``u = K (y + n)`` (positive feedback) on a ``frequency-data`` full
     model, by :func:`mackopt.flow.evaluate.evaluate_responses` (algebra on the data, Nyquist
@@ -343,6 +344,12 @@ def frequency_data_evaluation(
     exceeds ``end_gain`` (the end-gain test of :func:`~mackopt.analysis.nyquist.nyquist_winding`)
     outside the grid, the assumption is contradicted and a "stable"/"unstable" verdict is
     turned into undetermined, with the reason.
+
+    ``span_sensors``: the sensors whose span ``[x1, xS]`` and first sensor (the reference)
+    define the Table 2 quantity (default ``sensors``; ``mackopt run`` passes all the ROM
+    set's sensors, as the paper's Table 2 does for designs on a subset: the span z1..z6,
+    normalized by z1). ``table2_used``: the largest local H2 norm over ``sensors`` over the
+    same reference (the Table's "max over used z_i").
     """
     from ..flow.evaluate import evaluate_responses
     from ..flow.gas import FlowError
@@ -366,20 +373,27 @@ def frequency_data_evaluation(
                 ev.stability.stable = None
                 ev.stability.winding = None
                 ev.stability.closed_loop_unstable = None
-    idx = {s: ev.names.index(s) for s in sensors}
+    span = [s for s in (span_sensors or sensors) if s in ev.names] or list(sensors)
+    idx = {s: ev.names.index(s) for s in [*sensors, *span]}
     nan = float("nan")
     cl = ev.stable is not False
-    xs = [float(ev.x[idx[s]]) for s in sensors]
-    known = sensors and all(np.isfinite(xs))
-    ref = sensors[0] if sensors else ev.names[0]
+    xs = [float(ev.x[idx[s]]) for s in span]
+    known = span and all(np.isfinite(xs))
+    if known:
+        order = np.argsort(xs, kind="stable")
+        span, xs = [span[i] for i in order], [xs[i] for i in order]
+    ref = span[0] if span else ev.names[0]
     ref_open = float(ev.h2_open[ev.names.index(ref)])
     if known:
         t2 = table2_quantity(ev.x, ev.h2_open, ev.h2_closed if cl else None, ref_open,
                              (xs[0], xs[-1]), ref)  # fmt: skip
     else:  # positions unknown: the sensors only
-        k = [idx[s] for s in sensors]
+        k = [idx[s] for s in span]
         t2 = table2_quantity(np.full(len(k), nan), ev.h2_open[k],
                              ev.h2_closed[k] if cl else None, ref_open, None, ref)  # fmt: skip
+    ku = [idx[s] for s in sensors]
+    t2_used = table2_quantity(np.full(len(ku), nan), ev.h2_open[ku],
+                              ev.h2_closed[ku] if cl else None, ref_open, None, ref)  # fmt: skip
     reasons = list(ev.stability.reasons) if ev.stability is not None else []
     d = {
         "method": "frequency-data",
@@ -404,6 +418,7 @@ def frequency_data_evaluation(
         "hinf_on_grid": True,
         "modulus_margin_grid": 1.0 / ev.peak_S if cl and ev.peak_S > 0 else nan,
         "table2": t2,
+        "table2_used": t2_used,
         "grid": {
             "n": int(ev.omegas.size),
             "omega_min": float(ev.omegas[0]),
@@ -957,6 +972,8 @@ def _table2_row(label: str, doc_part: dict, sensors: list[str], setup: str) -> d
         "delay_margin": m.get("delay_margin"),
         "table2_rom": (doc_part.get("table2_rom") or {}).get("closed"),
         "table2_full": (full.get("table2") or {}).get("closed") if full else None,
+        "table2_full_reference": (full.get("table2") or {}).get("reference") if full else None,
+        "table2_full_used": (full.get("table2_used") or {}).get("closed") if full else None,
         "loop_full": _loop_verdict(full) if full else None,
     }
 
@@ -982,12 +999,16 @@ def _table2_md(rows: list[dict], sensors: list[str]) -> str:
     head += [f"‖S‖∞{tag}", f"‖KS‖∞{tag}", "modulus margin", "GM [dB]", "PM [deg]"]
     if has_full:
         head += ["loop (full)"]
+    refs = {r.get("table2_full_reference") for r in rows} - {None}
+    paper = has_full and bool(refs) and refs != {ref}  # the Table 2 span differs
+    if paper:
+        head += [f"Table 2 (full, / H2₀({sorted(refs)[0]})): used z / span"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
         full = r.get("h2_ratio_full") or {}
         cells = [r["design"], r["setup"], str(r["controller"]), _f(r["objective"], 5)]
         cells += [pair(r["h2_ratio_rom"][s], full.get(s)) for s in sensors]
-        cells += [pair(r.get("table2_rom"), r.get("table2_full"))]
+        cells += [pair(r.get("table2_rom"), None if paper else r.get("table2_full"))]
         cells += [
             pair(r["hinf_S"], r["hinf_S_full"]),
             pair(r["hinf_KS"], r["hinf_KS_full"]),
@@ -997,6 +1018,8 @@ def _table2_md(rows: list[dict], sensors: list[str]) -> str:
         ]
         if has_full:
             cells += [r.get("loop_full") or "-"]
+        if paper:
+            cells += [f"{_f(r.get('table2_full_used'))} / {_f(r.get('table2_full'))}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -1031,15 +1054,16 @@ def _gl_table2(ev: dict, prof: dict, key: str, sensors: list[str], xs: list[floa
 
 def _frequency_data_full(
     fm: FullModel, K, K_lqg, sensors: list[str], structured: dict, lqg_doc: dict | None,
-    fevs: dict, rom_loop: control.StateSpace | None,
+    fevs: dict, rom_loop: control.StateSpace | None, span: list[str] | None = None,
 ) -> dict:  # fmt: skip
     """The ``full_model`` part of result.json for frequency data; fills ``structured["full"]``,
-    ``lqg_doc["full"]`` and ``fevs`` (label -> FlowEvaluation, for the figures)."""
-    ev_d, fev = frequency_data_evaluation(fm, K, sensors, rom_loop)
+    ``lqg_doc["full"]`` and ``fevs`` (label -> FlowEvaluation, for the figures). ``span``:
+    the sensors of the Table 2 span (all the ROM set's; default the problem's)."""
+    ev_d, fev = frequency_data_evaluation(fm, K, sensors, rom_loop, span_sensors=span)
     structured["full"] = ev_d
     fevs["K"] = fev
     if K_lqg is not None and lqg_doc is not None:
-        lq_d, lq_ev = frequency_data_evaluation(fm, K_lqg, sensors, rom_loop)
+        lq_d, lq_ev = frequency_data_evaluation(fm, K_lqg, sensors, rom_loop, span_sensors=span)
         lqg_doc["full"] = lq_d
         lqg_doc["margins_full"] = None
         fevs["LQG"] = lq_ev
@@ -1155,7 +1179,9 @@ def write_report(
         say(f"evaluating on the full model ({spec.kind}, {spec.setup}) ...")
         fm = load_full_model(spec)
         if fm.kind == "frequency-data":
-            full_doc = _frequency_data_full(fm, K, K_lqg, sensors, structured, lqg_doc, fevs, G)
+            span = list(pf.romset.sensors) if getattr(pf, "romset", None) is not None else None
+            full_doc = _frequency_data_full(fm, K, K_lqg, sensors, structured, lqg_doc, fevs, G,
+                                            span)  # fmt: skip
             om_d = fm.blocks.omegas
             where = f"{pf.path}: [full_model].path {fm.path}"
             warnings += [f"{where}: {m}" for m in frequency_band_check(plant, sensors, om_d)]
@@ -1478,7 +1504,10 @@ def _report_md(doc: dict, pf: Any, structured: dict, lqg_doc: dict | None, senso
     lines += [
         f"`max_x H2(x)/H2₀({ref})`: the largest local H2 norm with control between the first "
         f"and the last performance sensor, over the uncontrolled H2 norm at {ref} (ROM: at "
-        "the sensors; full model: the sensors and the points along x in that span).",
+        "the sensors; full model: the sensors and the points along x in that span, over the "
+        "span of all the ROM set's sensors and normalized by the first of them, as in the "
+        "paper's Table 2, when the problem uses a subset: then the last column gives the "
+        "largest value over the sensors used / over that span).",
         "",
     ]
     fm_doc = doc.get("full_model") or {}

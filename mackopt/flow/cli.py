@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -337,10 +338,15 @@ def add_flow(sub: Any) -> None:
             "the primitive perturbation fields (rho', u', v', T') of the responses to w and u "
             "(DIR/responses/freq/q_*.npz, every --field-stride-th point); evaluate adds the "
             "r.m.s. fields without/with control (fields.json, rms_max_y.png, u_rms_map.png). "
+            "impulse: Crank-Nicolson impulse responses of w and u to every sensor and probe "
+            "(--dt, --samples; resumable from DIR/impulse/state.npz), DIR/impulse/impulse.npz, "
+            "DATA files for `mackopt ident` (data-feedback.npz, data-feedforward.npz, "
+            "sampling 'bilinear': exact at any step) and responses.npz at the --f-range/"
+            "--omegas frequencies (default 0.005..0.5, 100) from the same samples. "
             "omega in U_inf/delta0* (= F)."
         ),
     )
-    p.add_argument("action", choices=("base", "responses", "resolvent", "evaluate"),
+    p.add_argument("action", choices=("base", "responses", "resolvent", "evaluate", "impulse"),
                    help="what to compute")  # fmt: skip
     p.add_argument("--case", choices=("paper",), default="paper", help="flow case")
     p.add_argument("--profile", choices=("coarse", "default", "paper"), default="coarse",
@@ -397,6 +403,12 @@ def add_flow(sub: Any) -> None:
         metavar="PCT",
         help="base/responses: off-design free-stream density change in percent",
     )
+    p.add_argument("--dt", type=float, default=1.0,
+                   help="impulse: sample time = CN step in delta0*/U_inf (default 1)")  # fmt: skip
+    p.add_argument("--samples", type=int, default=3000,
+                   help="impulse: number of samples (default 3000)")  # fmt: skip
+    p.add_argument("--checkpoint-every", type=int, default=100,
+                   help="impulse: resumable state every N samples (default 100)")  # fmt: skip
     p.add_argument("--out", type=Path,
                    help="output directory (default results/flow-CASE-PROFILE[-U+P][-rho+P])",
                    )  # fmt: skip
@@ -436,9 +448,10 @@ def _flow(args: argparse.Namespace) -> int:
     if args.probes < 0:
         raise FlowError(f"--probes must be >= 0, got {args.probes}")
     off = args.u_change != 0.0 or args.rho_change != 0.0
-    if off and args.action not in ("base", "responses"):
+    if off and args.action not in ("base", "responses", "impulse"):
         raise FlowError(
-            f"--U-change/--rho-change apply to 'base' and 'responses', not {args.action!r} "
+            f"--U-change/--rho-change apply to 'base', 'responses' and 'impulse', not "
+            f"{args.action!r} "
             "(evaluate a controller on the off-design responses with --responses)"
         )
     case, tscale, suffix = _off_design(args)
@@ -449,9 +462,10 @@ def _flow(args: argparse.Namespace) -> int:
     if args.action == "evaluate":
         return _flow_evaluate(args, out, log)
     omegas = None
-    if args.action in ("responses", "resolvent"):
+    if args.action in ("responses", "resolvent", "impulse"):
+        default = ["0.005", "0.5", "100"] if args.action == "impulse" else ["0.05", "0.35", "31"]
         omegas = args.omegas if args.omegas is not None else _f_range(
-            args.f_range if args.f_range is not None else ["0.05", "0.35", "31"]
+            args.f_range if args.f_range is not None else default
         )  # fmt: skip
         if not omegas or any(not (w > 0 and np.isfinite(w)) for w in omegas):
             raise FlowError(f"frequencies omega must be positive, got {omegas}")
@@ -459,6 +473,10 @@ def _flow(args: argparse.Namespace) -> int:
         raise FlowError(f"--fields applies to 'responses' and 'evaluate', not {args.action!r}")
     if args.action == "resolvent" and args.k < 1:
         raise FlowError(f"--k must be >= 1, got {args.k}")
+    if args.action == "impulse" and not (np.isfinite(args.dt) and args.dt > 0):
+        raise FlowError(f"--dt must be finite and > 0, got {args.dt}")
+    if args.action == "impulse" and args.samples < 10:
+        raise FlowError(f"--samples must be >= 10, got {args.samples}")
     op, z, summary = _base_flow(args, out, log)
     if args.action == "base":
         doc = summary
@@ -476,6 +494,8 @@ def _flow(args: argparse.Namespace) -> int:
                 "(nominal time unit)")  # fmt: skip
         log(f"model: n = {model.A.shape[0]}, A nnz = {model.A.nnz}, built in "
             f"{time.perf_counter() - t0:.1f} s")  # fmt: skip
+        if args.action == "impulse":
+            return _flow_impulse(args, model, omegas, out, summary, log)
         info = run_sweep(model, omegas, out / "responses", jobs=args.jobs, log=log,
                          fields=args.fields)  # fmt: skip
         doc = {"base": summary, "sweep": info, "outputs": model.outputs, "inputs": model.inputs}
@@ -496,6 +516,62 @@ def _flow(args: argparse.Namespace) -> int:
         print(f"responses ({case.name}, {args.profile}): {len(omegas)} frequencies, "
               f"{len(info['computed'])} computed, {len(info['skipped'])} reused, "
               f"{info['time_s']:.1f} s; {info['path']}")  # fmt: skip
+    return 0
+
+
+def _git_commit() -> str | None:
+    """The commit of the source tree (with ``+dirty`` when it has changes), if it is a git
+    checkout with git available."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent
+    try:
+        run = {"cwd": here, "capture_output": True, "text": True, "timeout": 10}
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], check=True, **run).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "-uno"], **run).stdout
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return rev + ("+dirty" if dirty.strip() else "")
+
+
+def _flow_impulse(args, model, omegas, out: Path, summary: dict, log) -> int:
+    """The ``impulse`` action: CN run, DATA files of both set-ups, responses.npz."""
+    from .impulse import (
+        SETUP_SENSORS,
+        impulse_ident_data,
+        load_impulse,
+        run_impulse,
+        save_responses,
+        tail_ratio,
+    )
+
+    path = run_impulse(model, args.dt, args.samples, out, args.checkpoint_every, log)
+    imp = load_impulse(path)
+    d = path.parent
+    files = [str(path)]
+    source = {"flow_case": args.flow_case.name, "command": "mackopt " + " ".join(
+        shlex.quote(a) for a in sys.argv[1:]), "commit": _git_commit()}  # fmt: skip
+    for setup in SETUP_SENSORS:
+        data = impulse_ident_data(imp, setup, source)
+        files.append(str(data.save(d / f"data-{setup}.npz")))
+    files.append(str(save_responses(imp, omegas, d / "responses.npz")))
+    tails = tail_ratio(imp["Y"])
+    names = imp["outputs"]
+    worst = int(np.argmax(tails.max(axis=1)))
+    doc = {
+        "base": summary, "dt": imp["dt"], "samples": int(imp["Y"].shape[-1]),
+        "t_lu": float(imp["t_lu"]), "t_steps": float(imp["t_steps"]), "files": files,
+        "tail_ratio_max": float(tails.max()), "tail_ratio_worst_output": names[worst],
+        "tail_ratio": {n: tails[i].tolist() for i, n in enumerate(names)},
+    }  # fmt: skip
+    (d / "impulse.json").write_text(json.dumps(doc, indent=1, default=float))
+    if args.json:
+        json.dump(doc, sys.stdout, default=float)
+        sys.stdout.write("\n")
+    else:
+        print(f"impulse ({args.flow_case.name}, {args.profile}): {doc['samples']} samples, "
+              f"dt = {imp['dt']:g}, largest tail ratio {doc['tail_ratio_max']:.2e} "
+              f"({names[worst]}); files in {d}/")  # fmt: skip
     return 0
 
 

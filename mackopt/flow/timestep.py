@@ -36,6 +36,7 @@ __all__ = [
     "cn_transfer",
     "cn_tail",
     "ident_data",
+    "bilinear_samples",
 ]
 
 log = logging.getLogger(__name__)
@@ -68,13 +69,18 @@ def impulse_responses(
     A: sp.spmatrix, B: np.ndarray, C: sp.spmatrix | np.ndarray, dt: float, n_samples: int,
     substeps: int = 1, ordering: str = "NATURAL", log_every: int = 1000,
     progress: Callable[[int, int, np.ndarray], None] | None = None,
+    resume: tuple[int, np.ndarray, np.ndarray] | None = None,
+    checkpoint: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
+    checkpoint_every: int = 0,
 ) -> ImpulseResult:  # fmt: skip
     """Crank-Nicolson impulse responses of every input column of B, all sensors C, sampled
     every ``dt`` [delta0*/U_inf] with ``substeps`` integration steps per sample.
 
     One real sparse LU of ``I - (h/2) A``; every step is one multi-right-hand-side solve.
     Every ``log_every`` samples a log line (logger ``mackopt.flow.timestep``, INFO) and
-    ``progress(k, n_samples, y_k)`` if given."""
+    ``progress(k, n_samples, y_k)`` if given. ``resume = (k, q_k, Y[:, :, :k+1])`` goes on
+    from sample ``k`` of an interrupted run; ``checkpoint(k, q_k, Y[:, :, :k+1])`` is called
+    every ``checkpoint_every`` samples (to write a resumable state)."""
     if not (np.isfinite(dt) and dt > 0):
         raise FlowError(f"dt must be finite and > 0, got {dt}")
     if int(n_samples) != n_samples or n_samples < 2:
@@ -90,9 +96,20 @@ def impulse_responses(
     lu = lu_factor((sp.identity(n, format="csc") - (0.5 * h) * A).tocsc(), ordering)
     t1 = time.perf_counter()
     Y = np.empty((C.shape[0], B.shape[1], int(n_samples)))
+    k0 = 0
     q = B.copy()
     Y[:, :, 0] = C @ q
-    for k in range(1, int(n_samples)):
+    if resume is not None:
+        k0, q0, Y0 = resume
+        k0 = int(k0)
+        if not (0 <= k0 < n_samples) or q0.shape != B.shape or Y0.shape[:2] != Y.shape[:2]:
+            raise FlowError(
+                f"resume state does not match: sample {k0} of {n_samples}, q {q0.shape} vs "
+                f"{B.shape}, Y {Y0.shape[:2]} vs {Y.shape[:2]}"
+            )
+        q = np.array(q0, dtype=float)
+        Y[:, :, : k0 + 1] = Y0[:, :, : k0 + 1]
+    for k in range(k0 + 1, int(n_samples)):
         for _ in range(int(substeps)):
             q = 2.0 * lu.solve(q) - q
         Y[:, :, k] = C @ q
@@ -101,10 +118,12 @@ def impulse_responses(
             log.info(
                 "CN step %d/%d (t = %.1f): max|y| %.3e, %.1f s, ~%.0f s left",
                 k, n_samples - 1, k * dt, np.abs(Y[:, :, k]).max(), el,
-                el * (n_samples - 1 - k) / k,
+                el * (n_samples - 1 - k) / (k - k0),
             )  # fmt: skip
         if progress is not None and log_every and k % log_every == 0:
             progress(k, int(n_samples), Y[:, :, k])
+        if checkpoint is not None and checkpoint_every and k % checkpoint_every == 0:
+            checkpoint(k, q, Y[:, :, : k + 1])
     if not np.all(np.isfinite(Y)):
         raise FlowError("impulse response is not finite (unstable operator?)")
     return ImpulseResult(Y, float(dt), int(substeps), q, t1 - t0, time.perf_counter() - t1)
@@ -175,6 +194,24 @@ def cn_tail(
         Zn = np.exp(-1j * w * result.dt * (N - 1))
         out.append(result.dt * Zn * np.asarray(C @ (R - result.q_last)))
     return np.array(out)
+
+
+def bilinear_samples(Y: np.ndarray) -> np.ndarray:
+    """The Crank-Nicolson samples ``y_k = C G^k B`` (``substeps = 1``, step ``h = dt``) turned
+    into the sequence ``b_k`` whose z-transform is the transfer function at the Tustin point:
+    ``dt sum_k b_k z^-k = T(s)``, ``s = (2/dt)(z - 1)/(z + 1)`` (exact for an infinite record;
+    ``T(s) = C (sI - A)^-1 B``). It is the [1, 2, 1]/4 filter ``b_k = (y_{k+1} + 2 y_k +
+    y_{k-1})/4``, ``b_0 = (y_1 + y_0)/4`` (from ``(I - G/z)^-1 = (sI - A)^-1 (I - hA/2)/c``,
+    ``c = (1 + 1/z) h/2``), one sample shorter than ``Y`` (last axis). Identify such data
+    with ``sampling = "bilinear"`` (``mackopt.ident``: ERA and the Tustin inverse, exact at
+    any step: no ``omega^3 h^2`` phase error, however long the dead time)."""
+    Y = np.asarray(Y, dtype=float)
+    if Y.shape[-1] < 3:
+        raise FlowError(f"bilinear samples need at least 3 CN samples, got {Y.shape[-1]}")
+    b = np.empty(Y.shape[:-1] + (Y.shape[-1] - 1,))
+    b[..., 0] = 0.25 * (Y[..., 1] + Y[..., 0])
+    b[..., 1:] = 0.25 * (Y[..., 2:] + 2.0 * Y[..., 1:-1] + Y[..., :-2])
+    return b
 
 
 def ident_data(

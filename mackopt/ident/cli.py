@@ -73,11 +73,12 @@ def add_ident(sub: Any) -> None:
     )
     p.add_argument(
         "--d2c",
-        choices=("foh", "zoh", "tustin", "impulse"),
-        default="impulse",
+        choices=("auto", "foh", "zoh", "tustin", "impulse"),
+        default="auto",
         help=(
-            "discrete-to-continuous method (default impulse: exact for sampled Dirac "
-            "responses; foh is the paper's choice)"
+            "discrete-to-continuous method (default auto: impulse, exact for sampled Dirac "
+            "responses, or tustin, exact for bilinear (Crank-Nicolson) data; foh is the "
+            "paper's choice)"
         ),
     )
     p.add_argument(

@@ -16,10 +16,19 @@ key            shape       content
 ``y_signal``   ``(K,)``    optional measured uncontrolled ``y`` (for ``W_y`` by Welch)
 ``t_w``        ``(N,)``    optional sample times of the ``w`` responses (checked)
 ``t_u``        ``(M,)``    optional sample times of the ``u`` responses (checked)
+``sampling``   ``()``      ``"impulse"`` (default) or ``"bilinear"`` (see below)
+``source``     ``()``      optional JSON text: where the data come from (copied into the
+                           ROM set's ``provenance["data"]``)
 =============  ==========  ==============================================================
 
 Responses are to a **unit-area** impulse at ``t = 0``, sampled at ``t_k = k dt``
-(python-control's ``impulse_response`` convention). :func:`identify` runs: delays (onset),
+(python-control's ``impulse_response`` convention), ``sampling = "impulse"``. With
+``sampling = "bilinear"`` the sequences are those of a discrete system whose transfer is the
+continuous one at the Tustin point, ``dt sum_k y_k z^-k = T((2/dt)(z - 1)/(z + 1))``: what a
+Crank-Nicolson simulation gives (:func:`mackopt.flow.timestep.bilinear_samples`); they are
+identified with ERA (standard form) and the exact Tustin inverse (``d2c = "tustin"``), the
+apparent ratio without trapezoid weights, and ``W_y`` fitted at the warped frequencies
+``(2/dt) tan(omega dt/2)``. :func:`identify` runs: delays (onset),
 apparent ``T_zy~`` (:mod:`.apparent`), section 4.1 dead-time removal (:mod:`.delay`), ERA
 (:mod:`.era`), ``d2c`` (:mod:`.d2c`, impulse invariance by default), ``W_y``
 (:mod:`.weights`), quality (:mod:`.quality`), and builds a :class:`mackopt.romset.RomSet`.
@@ -28,6 +37,7 @@ apparent ``T_zy~`` (:mod:`.apparent`), section 4.1 dead-time removal (:mod:`.del
 from __future__ import annotations
 
 import datetime as _dt
+import json
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -50,7 +60,9 @@ __all__ = ["IdentConfig", "IdentData", "IdentResult", "identify"]
 
 _KEYS = {
     "dt", "y_w", "z_w", "z_u", "y_u", "sensors", "setup", "time_unit", "y_signal", "t_w", "t_u",
+    "sampling", "source",
 }  # fmt: skip
+SAMPLINGS = ("impulse", "bilinear")
 
 
 def _check_times(t: Any, dt: float, n: int, key: str) -> None:
@@ -88,6 +100,8 @@ class IdentData:
     setup: str = "feedback"
     time_unit: str = "nondimensional"
     y_signal: np.ndarray | None = None
+    sampling: str = "impulse"
+    source: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         try:
@@ -98,6 +112,8 @@ class IdentData:
             raise IdentError(f"DATA: dt must be finite and > 0, got {self.dt}")
         if self.setup not in ("feedback", "feedforward"):
             raise IdentError(f"DATA: setup must be 'feedback' or 'feedforward', got {self.setup!r}")
+        if self.sampling not in SAMPLINGS:
+            raise IdentError(f"DATA: sampling must be one of {SAMPLINGS}, got {self.sampling!r}")
         self.y_w = _finite("y_w", np.asarray(self.y_w, dtype=float))
         self.z_w = _finite("z_w", np.atleast_2d(np.asarray(self.z_w, dtype=float)))
         self.z_u = _finite("z_u", np.atleast_2d(np.asarray(self.z_u, dtype=float)))
@@ -159,6 +175,8 @@ class IdentData:
                 setup=text("setup", "feedback"),
                 time_unit=text("time_unit", "nondimensional"),
                 y_signal=arrays.get("y_signal"),
+                sampling=text("sampling", "impulse"),
+                source=_source(text("source", "")),
             )
             if "t_w" in arrays:
                 _check_times(arrays["t_w"], data.dt, data.y_w.size, "t_w")
@@ -180,7 +198,10 @@ class IdentData:
             "time_unit": np.array(self.time_unit),
             "t_w": np.arange(self.y_w.size) * self.dt,
             "t_u": np.arange(self.z_u.shape[1]) * self.dt,
+            "sampling": np.array(self.sampling),
         }
+        if self.source is not None:
+            arrays["source"] = np.array(json.dumps(self.source))
         if self.y_u is not None:
             arrays["y_u"] = self.y_u
         if self.y_signal is not None:
@@ -197,16 +218,20 @@ class IdentConfig:
 
     ``order``: ERA order of ``Tyu``/``Tzu``/``Tzy`` (``"auto"``: Hankel-singular-value
     tolerance ``era.hsv_tol``). ``era.unstable`` (default ``"error"``) decides what happens to
-    unstable ERA modes. ``d2c``: ``impulse`` (default: exact for samples
-    of Dirac responses, which DATA holds; uses the ERA form ``"sampled"``, which fits
+    unstable ERA modes. ``d2c``: ``auto`` (default: ``impulse`` for impulse samples,
+    ``tustin`` for bilinear data), ``impulse`` (exact for samples
+    of Dirac responses; uses the ERA form ``"sampled"``, which fits
     ``t = 0`` too), ``foh`` (the paper's choice, O((w dt)^2) on such data), ``zoh`` or
-    ``tustin``.
+    ``tustin`` (the only exact one, and the only one allowed, for bilinear data).
     ``reg``: regularization of ``T_zw / T_yw``. ``remove_delays``: section 4.1 dead-time
     removal (False: identify the full responses). ``strictly_proper``: set ``D = 0`` in the
     continuous ``Tyu``/``Tzu``/``Tzy`` (sampled impulse responses carry no Dirac; the FOH
     inverse leaves a feedthrough of order ``dt g(0)/2``; H2 needs ``D = 0``).
     ``negative_real``: discrete modes on the non-positive real axis have no continuous
     equivalent: ``remove`` them (the Markov error after is reported) or raise.
+    ``apparent_noncausal_max``: an apparent response ``T_zy~`` whose dropped non-causal
+    energy fraction exceeds it has no usable onset; ``tau_zy`` is then the difference of
+    the onsets of ``z_w`` and ``y_w`` (always an upper bound of a causal ratio's delay).
     """
 
     order: int | Literal["auto"] = "auto"
@@ -214,11 +239,12 @@ class IdentConfig:
     # (the automatic order of Tzy uses max(era.hsv_tol, reg): the ratio is accurate to ~reg)
     delay: DelayConfig = field(default_factory=DelayConfig)
     wy: WyConfig = field(default_factory=WyConfig)
-    d2c: str = "impulse"
+    d2c: str = "auto"
     reg: float = 1e-3
     remove_delays: bool = True
     strictly_proper: bool = True
     negative_real: Literal["remove", "error"] = "remove"
+    apparent_noncausal_max: float = 0.01
 
 
 @dataclass
@@ -234,6 +260,9 @@ class IdentResult:
     delays: dict[str, DelayEstimate]
     responses: dict[str, tuple[np.ndarray, int]]
     dt: float
+    sampling: str = "impulse"
+    tau_zy_from: dict[str, str] = field(default_factory=dict)
+    apparent_noncausal: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary: per model order, removed delay and errors; bookkeeping."""
@@ -266,6 +295,8 @@ class IdentResult:
                         for k in ("tau_zy", "tau_zu", "removed", "kept_zy", "kept_zu")
                     },
                     "residual": None if b.residual is None else b.residual * self.dt,
+                    "tau_zy_from": self.tau_zy_from.get(s),
+                    "apparent_noncausal": self.apparent_noncausal.get(s),
                 }
                 for s, b in self.sensor_delays.items()
             },
@@ -286,6 +317,7 @@ class IdentResult:
                     k,
                     out / f"{name.replace('/', '_')}.png",
                     self.quality[name],
+                    self.sampling,
                 )
             )
         return paths
@@ -315,6 +347,14 @@ def _rom(
 def identify(data: IdentData, config: IdentConfig | None = None, command: str = "") -> IdentResult:
     """ROM set of ``data`` (see module doc); raises :class:`IdentError` on bad input."""
     cfg = config or IdentConfig()
+    bilinear = data.sampling == "bilinear"
+    if cfg.d2c == "auto":
+        cfg = replace(cfg, d2c="tustin" if bilinear else "impulse")
+    elif bilinear and cfg.d2c != "tustin":
+        raise IdentError(
+            f"bilinear (Crank-Nicolson) data are identified with d2c 'tustin' (exact), not "
+            f"{cfg.d2c!r}"
+        )
     dt = data.dt
     dl = cfg.delay
     if dl.method != "onset":
@@ -326,18 +366,26 @@ def identify(data: IdentData, config: IdentConfig | None = None, command: str = 
     feedback = data.setup == "feedback"
     if feedback:
         est["Tyu"] = estimate_delay(data.y_u, dt, dl, name="y_u")
-    app = apparent_impulse(data.z_w, data.y_w, dt, cfg.reg, est["Tyw"].samples)
+    app = apparent_impulse(data.z_w, data.y_w, dt, cfg.reg, est["Tyw"].samples,
+                           trapezoid=not bilinear)  # fmt: skip
     # the regularized ratio creeps up to about 15 reg * peak just before its onset; the
     # difference of the onsets of z_w and y_w is the other estimate of tau_zy
     dl_app = replace(dl, fraction=max(dl.fraction, 30.0 * cfg.reg))
     responses: dict[str, tuple[np.ndarray, int]] = {}
     books: dict[str, SensorDelays] = {}
+    src: dict[str, str] = {}
     for i, s in enumerate(data.sensors):
         est[f"Tzw/{s}"] = estimate_delay(data.z_w[i], dt, dl, name=f"z_w[{s}]")
         app_est = estimate_delay(app.h[i], dt, dl_app, name=f"apparent T_zy~ of {s}")
         k_diff = est[f"Tzw/{s}"].samples - est["Tyw"].samples
+        noisy = float(app.noncausal[i]) > cfg.apparent_noncausal_max
+        src[s] = "apparent onset"
         if 0 <= k_diff < app_est.samples:  # both estimates are late-biased: take the earlier
             app_est = replace(app_est, samples=k_diff)
+            src[s] = "onsets of z_w and y_w"
+        elif noisy and k_diff >= 0:  # a ratio with a large non-causal part: onset not usable
+            app_est = replace(app_est, samples=k_diff)
+            src[s] = "onsets of z_w and y_w (apparent response not causal enough)"
         est[f"Tzy/{s}"] = app_est
         est[f"Tzu/{s}"] = estimate_delay(data.z_u[i], dt, dl, name=f"z_u[{s}]")
         b = sensor_delays(
@@ -361,12 +409,14 @@ def identify(data: IdentData, config: IdentConfig | None = None, command: str = 
         # the apparent responses are accurate to about reg: no HSV below that is trusted
         tol = max(cfg.era.hsv_tol, cfg.reg) if name.startswith("Tzy/") else cfg.era.hsv_tol
         roms[name], eras[name] = _rom(name, yr, dt, cfg, tol)
-        quality[name] = assess(name, yr, dt, roms[name], r * dt, eras[name].hsv)
+        quality[name] = assess(name, yr, dt, roms[name], r * dt, eras[name].hsv,
+                               sampling=data.sampling)  # fmt: skip
     if data.y_signal is not None:
         omega, mag = magnitude_from_signal(data.y_signal, dt)
     else:
-        omega, mag = magnitude_from_impulse(data.y_w, dt, est["Tyw"].samples)
-    wy = fit_wy(omega, mag, cfg.wy)
+        omega, mag = magnitude_from_impulse(data.y_w, dt, est["Tyw"].samples,
+                                            trapezoid=not bilinear)  # fmt: skip
+    wy = fit_wy(omega, mag, cfg.wy, warp_dt=dt if bilinear and data.y_signal is None else None)
     quality["Wy"] = ModelQuality("Wy", wy.order, 0.0, float("nan"), wy.rel_l2, wy.error, 0.0)
     delays = {}
     for s, b in books.items():
@@ -382,9 +432,11 @@ def identify(data: IdentData, config: IdentConfig | None = None, command: str = 
             "command": command,
             "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "fit_errors": {k: _json_float(q.h2_error) for k, q in quality.items()},
+            **({"data": data.source} if data.source is not None else {}),
         },
         "identification": {
             "dt": dt,
+            "sampling": data.sampling,
             "d2c": cfg.d2c,
             "order": cfg.order,
             "hsv_tol": cfg.era.hsv_tol,
@@ -406,7 +458,21 @@ def identify(data: IdentData, config: IdentConfig | None = None, command: str = 
         )
     except RomSetError as exc:
         raise IdentError(f"the identified models do not form a valid ROM set: {exc}") from None
-    return IdentResult(rs, quality, eras, wy, books, est, responses, dt)
+    noncausal = {s: float(app.noncausal[i]) for i, s in enumerate(data.sensors)}
+    return IdentResult(rs, quality, eras, wy, books, est, responses, dt, data.sampling, src,
+                       noncausal)  # fmt: skip
+
+
+def _source(text: str) -> dict[str, Any] | None:
+    if not text:
+        return None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise IdentError(f"DATA: 'source' is not JSON text ({exc})") from None
+    if not isinstance(doc, dict):
+        raise IdentError("DATA: 'source' must be a JSON object")
+    return doc
 
 
 def _json_float(x: float) -> float | None:

@@ -61,11 +61,42 @@ def impulse_samples(sysc: control.StateSpace, n_samples: int, dt: float) -> np.n
     return out
 
 
-def _spectrum(y: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def bilinear_samples_of(sysc: control.StateSpace, n_samples: int, dt: float) -> np.ndarray:
+    """The sequence ``b_k`` of a continuous SISO system with ``dt sum_k b_k z^-k =
+    T((2/dt)(z - 1)/(z + 1))`` (its Tustin image; ``sampling = "bilinear"``), ``k < n``:
+    the Markov parameters of ``control.sample_system(sysc, dt, "tustin")`` over ``dt``."""
+    from .era import markov_parameters
+
+    if sysc.nstates == 0:
+        out = np.zeros(n_samples)
+        out[0] = float(np.asarray(sysc.D, dtype=float).ravel()[0]) / dt
+        return out
+    sysd = control.sample_system(sysc, dt, method="tustin")
+    return markov_parameters(sysd, n_samples)[0, 0] / dt
+
+
+def _rom_samples(sysc: control.StateSpace, n: int, dt: float, sampling: str) -> np.ndarray:
+    """What the data of ``sampling`` would hold for the (Dirac-free part of the) ROM."""
+    if sampling == "bilinear":
+        sys0 = control.ss(sysc.A, sysc.B, sysc.C, np.zeros_like(np.asarray(sysc.D)))
+        return bilinear_samples_of(sys0, n, dt)
+    return impulse_samples(sysc, n, dt)
+
+
+def _spectrum(y: np.ndarray, dt: float, sampling: str = "impulse"):
+    """``(omega, Y)`` for ``0 < omega <= pi/(2 dt)``: the transform of the data (trapezoid
+    weight at ``t = 0`` for impulse samples), at the continuous frequencies it belongs to
+    (warped ``(2/dt) tan(theta dt/2)`` for bilinear data)."""
     L = sfft.next_fast_len(4 * y.size, real=True)
     w = y.copy()
-    w[0] *= 0.5
-    return 2 * np.pi * sfft.rfftfreq(L, dt), dt * sfft.rfft(w, L)
+    if sampling != "bilinear":
+        w[0] *= 0.5
+    om, Y = 2 * np.pi * sfft.rfftfreq(L, dt), dt * sfft.rfft(w, L)
+    keep = (om > 0) & (om <= 0.5 * np.pi / dt)
+    om, Y = om[keep], Y[keep]
+    if sampling == "bilinear":
+        om = (2.0 / dt) * np.tan(0.5 * om * dt)
+    return om, Y
 
 
 def assess(
@@ -76,16 +107,17 @@ def assess(
     delay: float = 0.0,
     hsv: Any = None,
     n_hsv: int = 40,
+    sampling: str = "impulse",
 ) -> ModelQuality:
-    """Errors of the continuous ROM ``sysc`` against the (delay-free) response ``y``."""
+    """Errors of the continuous ROM ``sysc`` against the (delay-free) response ``y``:
+    samples of its impulse response (``sampling = "impulse"``) or of its bilinear sequence
+    (``"bilinear"``, compared at the warped frequencies ``(2/dt) tan(omega dt/2)``)."""
     y = np.asarray(y, dtype=float)
-    g = impulse_samples(sysc, y.size, dt)
+    g = _rom_samples(sysc, y.size, dt, sampling)
     peak, nrm = float(np.max(np.abs(y))), float(np.linalg.norm(y))
     time_err = float(np.max(np.abs(y - g))) / peak if peak > 0 else float("inf")
     h2_err = float(np.linalg.norm(y - g)) / nrm if nrm > 0 else float("inf")
-    omega, Y = _spectrum(y, dt)
-    keep = (omega > 0) & (omega <= 0.5 * np.pi / dt)
-    omega, Y = omega[keep], Y[keep]
+    omega, Y = _spectrum(y, dt, sampling)
     G = np.asarray(sysc(1j * omega)).ravel() if sysc.nstates else np.zeros_like(Y)
     G = G - np.asarray(sysc.D, dtype=float)[0, 0]  # compare the Dirac-free parts
     aY = np.abs(Y)
@@ -123,6 +155,7 @@ def plot_model(
     delay_samples: int,
     path: str | Path,
     quality: ModelQuality | None = None,
+    sampling: str = "impulse",
 ) -> Path:
     """PNG like the paper's figure 6: the impulse response (line) and the ROM (circles) on the
     original time axis, the removed dead time as a dashed line; right: ``|G|`` vs data."""
@@ -130,7 +163,7 @@ def plot_model(
     y_full = np.asarray(y_full, dtype=float)
     N = y_full.size
     t = np.arange(N) * dt
-    g = impulse_samples(sysc, N - delay_samples, dt)
+    g = _rom_samples(sysc, N - delay_samples, dt, sampling)
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 3.6))
     ax1.plot(t, y_full, "b-", lw=1.2, label="data")
     step = max(1, (N - delay_samples) // 120)
@@ -141,12 +174,12 @@ def plot_model(
     ax1.set_xlabel("t")
     ax1.set_title(f"{name}: impulse response")
     ax1.legend(loc="best", fontsize=8)
-    omega, Y = _spectrum(y_full[delay_samples:], dt)
-    keep = (omega > 0) & (omega <= 0.5 * np.pi / dt)
-    G = np.asarray(sysc(1j * omega[keep])).ravel() if sysc.nstates else 0 * Y[keep]
-    ax2.semilogy(omega[keep], np.abs(Y[keep]), "b-", lw=1.2, label="data")
-    ax2.semilogy(omega[keep][:: max(1, keep.sum() // 120)], np.abs(G)[:: max(1, keep.sum() // 120)],
-                 "o", mfc="none", color="r", ms=4, label="ROM")  # fmt: skip
+    omega, Y = _spectrum(y_full[delay_samples:], dt, sampling)
+    G = np.asarray(sysc(1j * omega)).ravel() if sysc.nstates else 0 * Y
+    ax2.semilogy(omega, np.abs(Y), "b-", lw=1.2, label="data")
+    every = max(1, omega.size // 120)
+    ax2.semilogy(omega[::every], np.abs(G)[::every], "o", mfc="none", color="r", ms=4,
+                 label="ROM")  # fmt: skip
     ax2.set_xlabel("omega")
     ax2.set_title("|G(j omega)|")
     ax2.legend(loc="best", fontsize=8)

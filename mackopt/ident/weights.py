@@ -78,17 +78,21 @@ class WyFit:
     rel_l2: float
 
 
-def magnitude_from_impulse(y_w: Any, dt: float, onset: int = 0, n_fft: int | None = None):
+def magnitude_from_impulse(
+    y_w: Any, dt: float, onset: int = 0, n_fft: int | None = None, trapezoid: bool = True
+):  # fmt: skip
     """``(omega, |T_yw(j omega)|)`` from a unit-area impulse response: DFT of the response
     from its ``onset`` sample on (the dead time does not change the magnitude), that sample
-    with the trapezoid weight 1/2 (the response may jump there); ``n_fft >= 4 N``."""
+    with the trapezoid weight 1/2 (the response may jump there; ``trapezoid=False``: full
+    weight, exact for a discrete-time sequence); ``n_fft >= 4 N``."""
     y = np.asarray(y_w, dtype=float)
     if y.ndim != 1 or y.size - onset < 8 or not np.all(np.isfinite(y)):
         raise IdentError("W_y: need a finite 1-D impulse response of at least 8 samples")
     L = sfft.next_fast_len(n_fft or 4 * y.size, real=True)
     L += L % 2
     w = y[onset:].copy()
-    w[0] *= 0.5
+    if trapezoid:
+        w[0] *= 0.5
     H = dt * sfft.rfft(w, L)
     return 2 * np.pi * sfft.rfftfreq(L, dt), np.abs(H)
 
@@ -262,10 +266,16 @@ def _fit_points(mag: np.ndarray, cfg: WyConfig) -> np.ndarray:
     return np.unique(np.concatenate([inband, cover]))
 
 
-def fit_wy(omega: Any, magnitude: Any, config: WyConfig | None = None, **overrides: Any) -> WyFit:
+def fit_wy(
+    omega: Any, magnitude: Any, config: WyConfig | None = None, warp_dt: float | None = None,
+    **overrides: Any,
+) -> WyFit:  # fmt: skip
     """Stable, minimum-phase rational ``W_y`` with ``|W_y(j omega)| ~ magnitude`` (see module
-    doc); ``omega`` uniform from 0 to Nyquist. Raises :class:`IdentError` if ``tol`` is missed
-    at ``max_order``."""
+    doc); ``omega`` uniform from 0 to Nyquist. ``warp_dt``: the data are the spectrum of a
+    bilinear (Tustin) sequence of step ``warp_dt``, so the value at ``omega`` belongs to the
+    continuous frequency ``(2/warp_dt) tan(omega warp_dt/2)`` (the Tustin map keeps minimum
+    phase, so the cepstrum on the uniform grid stays right). Raises :class:`IdentError` if
+    ``tol`` is missed at ``max_order``."""
     cfg = config or WyConfig()
     if overrides:
         cfg = WyConfig(**{**cfg.__dict__, **overrides})
@@ -277,6 +287,10 @@ def fit_wy(omega: Any, magnitude: Any, config: WyConfig | None = None, **overrid
         raise IdentError("W_y: the magnitude must be finite and not identically zero")
     Hmp = minimum_phase(mag, cfg.floor)
     grid = omega <= cfg.max_frequency * omega[-1]
+    if warp_dt is not None:
+        grid &= omega < 0.999 * np.pi / warp_dt
+        with np.errstate(over="ignore"):
+            omega = np.where(grid, (2.0 / warp_dt) * np.tan(0.5 * omega * warp_dt), np.inf)
     idx = _fit_points(np.where(grid, mag, 0.0), cfg)
     idx = idx[grid[idx]]
     s = 1j * omega[idx]

@@ -1,0 +1,101 @@
+"""Write the Mach 4.5 files shipped in models/ from an impulse run of mackopt's own
+linearized Navier-Stokes model (docs/paper-comparison.md):
+
+    mackopt flow impulse --profile default --dt 1 --samples 3000 --probes 60
+    python models/make_mack45.py results/flow-paper-default
+
+ROM sets (mack45_feedback.npz, mack45_feedforward.npz): `mackopt ident` of the run's
+DATA files (data-feedback.npz: y = y_fb; data-feedforward.npz: y = y_ff; z1..z6; bilinear
+Crank-Nicolson sequences, identified exactly with ERA + the Tustin inverse) with the options
+below; the command, the data's source (profile, mesh size, dt, samples, commit, the flow
+command) and the fit errors are in each set's provenance (``RomSet.provenance``).
+
+Frequency data (mack45_responses.npz, the ``responses.npz`` layout of `mackopt flow
+responses`): T(i omega) of w and u to y_ff, y_fb, z1..z6 and the 60 wall probes, from the
+same samples (pre-warped transform, :func:`mackopt.flow.impulse.frequency_responses`) on
+``OMEGAS``. It is the ``[full_model]`` of problems/mack45_*.toml.
+
+    python models/make_mack45.py DIR [--out models] [--hsv-tol 2e-3] [--max-order 14]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mackopt.flow.impulse import load_impulse, save_responses, tail_ratio
+from mackopt.ident import IdentConfig, IdentData, identify
+from mackopt.ident.era import EraConfig
+from mackopt.ident.weights import WyConfig
+
+here = Path(__file__).resolve().parent
+
+#: the full model's frequency grid [U_inf/delta0*]: 0.004 steps up to F = 0.6
+OMEGAS = 0.004 * np.arange(1, 151)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("run", type=Path, help="output directory of `mackopt flow impulse`")
+    p.add_argument("--out", type=Path, default=here, help="where to write (default models/)")
+    p.add_argument("--name", default="mack45", help="file name prefix (default mack45)")
+    p.add_argument("--hsv-tol", type=float, default=2e-3, help="ERA HSV tolerance")
+    p.add_argument("--max-order", type=int, default=14, help="cap on each ERA order")
+    p.add_argument("--wy-tol", type=float, default=0.02, help="W_y magnitude error")
+    p.add_argument("--plots", action="store_true", help="data-vs-ROM PNGs in OUT/NAME_plots")
+    a = p.parse_args(argv)
+    d = a.run / "impulse"
+    a.out.mkdir(parents=True, exist_ok=True)
+    cfg = IdentConfig(
+        era=EraConfig(hsv_tol=a.hsv_tol, max_order=a.max_order, unstable="remove"),
+        wy=WyConfig(tol=a.wy_tol),
+    )
+    command = "python models/make_mack45.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    summary: dict = {}
+    imp = load_impulse(d / "impulse.npz")
+    for setup in ("feedback", "feedforward"):
+        t0 = time.perf_counter()
+        data = IdentData.load(d / f"data-{setup}.npz")
+        res = identify(data, cfg, command=command)
+        rs = res.romset
+        pos = dict(zip(imp["sensor_names"], np.asarray(imp["sensor_x"], float), strict=True))
+        rs.meta["sensor_positions"] = [float(pos[s]) for s in rs.sensors]
+        rs.meta["position_unit"] = "x (delta0* from the inlet)"
+        rs.meta["description"] = (
+            f"Mach 4.5 boundary layer ({setup}, {(data.source or {}).get('profile')} profile), "
+            "identified from Crank-Nicolson impulse responses of mackopt's linearized solver"
+        )
+        path = a.out / f"{a.name}_{setup}.npz"
+        rs.save(path)
+        if a.plots:
+            res.plot(a.out / f"{a.name}_plots" / setup)
+        doc = res.to_dict()
+        summary[setup] = {
+            "total_order": doc["total_order"],
+            "orders": {k: v["order"] for k, v in doc["models"].items()},
+            "h2_errors": {k: v["h2_error"] for k, v in doc["models"].items()},
+            "delays": doc["delays"],
+            "time_s": time.perf_counter() - t0,
+        }
+        print(f"wrote {path}: total order {doc['total_order']}, "
+              f"{time.perf_counter() - t0:.1f} s")  # fmt: skip
+        for k, v in doc["models"].items():
+            print(f"  {k:<8s} order {v['order']:3d}, H2 error {v['h2_error']:.3g}")
+    path = save_responses(imp, OMEGAS, a.out / f"{a.name}_responses.npz")
+    summary["responses"] = {
+        "path": str(path), "frequencies": int(OMEGAS.size), "kB": path.stat().st_size / 1e3,
+        "tail_ratio_max": float(tail_ratio(imp["Y"]).max()),
+    }  # fmt: skip
+    print(f"wrote {path}: {OMEGAS.size} frequencies, {len(imp['outputs'])} outputs, "
+          f"{path.stat().st_size / 1e3:.0f} kB")  # fmt: skip
+    print(json.dumps(summary, indent=1, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
