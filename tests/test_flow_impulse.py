@@ -163,3 +163,17 @@ def test_source_reaches_the_romset_provenance(tmp_path):
     np.savez(bad, **arrays)
     with pytest.raises(IdentError, match="source"):
         IdentData.load(bad)
+
+
+@pytest.mark.parametrize(
+    ("args", "word"),
+    [(["--dt", "-1"], "--dt"), (["--samples", "3"], "--samples")],
+)
+def test_cli_impulse_bad_input(tmp_path, capsys, args, word):
+    """`mackopt flow impulse` checks its options before any flow computation."""
+    from mackopt.cli import main
+
+    rc = main(["flow", "impulse", "--out", str(tmp_path), *args])
+    assert rc == 2
+    assert word in capsys.readouterr().err
+    assert not (tmp_path / "base.npz").exists()

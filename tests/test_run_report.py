@@ -240,3 +240,35 @@ def test_bad_problem_inputs(tmp_path, capsys):
     p = _variant(tmp_path, "feedback", tail, '[full_model]\nkind = "frequency-data"')
     with pytest.raises(ProblemError, match=r"\[full_model\]\.path: required for kind"):
         load_problem_file(p)  # the frequency-data errors: tests/test_run_frd.py
+
+
+def test_compare_designs_on_subsets_of_one_rom_set(tmp_path, capsys):
+    """Designs on different sensor subsets of one ROM set (the paper's Fb1z and Fb3z on the
+    synthetic six-sensor set) are of one family: compare lines them up on the union of
+    their sensors, '-' where a design has no such sensor."""
+    text = (PROBLEMS / "synthetic_fb6z.toml").read_text()
+    text = text.replace('romset = "../models/', f'romset = "{(ROOT / "models").as_posix()}/')
+    head, _, rest = text.partition("[[requirement]]")
+    tail = rest[rest.index('name = "WS_S"') :]
+    outs = {}
+    for tag, zs in (("fb1z", ["z6"]), ("fb3z", ["z1", "z4", "z6"])):
+        reqs = "".join(f'[[requirement]]\nkind = "h2"\nchannel = "{z}"\n' for z in zs)
+        plant = head.replace('setup = "feedback"', f'setup = "feedback"\nsensors = {zs!r}')
+        path = tmp_path / f"{tag}.toml"
+        path.write_text(plant.replace('"synthetic_fb6z"', f'"s_{tag}"') + reqs
+                        + "\n[[requirement]]\n" + tail)  # fmt: skip
+        outs[tag] = tmp_path / tag
+        argv = ["run", str(path), "--starts", "1", "--jobs", "1", "-q", "--out", str(outs[tag])]
+        assert main(argv) == 0
+        fam = _doc(outs[tag])["family"]
+        assert fam["sensors"] == zs and fam["set_sensors"] == [f"z{i}" for i in range(1, 7)]
+    a, b = (str(outs[t] / "result.json") for t in ("fb1z", "fb3z"))
+    assert main(["compare", a, b]) == 0
+    out = capsys.readouterr().out
+    head_line = next(ln for ln in out.splitlines() if ln.startswith("| result"))
+    assert [c.strip() for c in head_line.split("|")][6:9] == [
+        "H2 ratio z1 (ROM / full)", "H2 ratio z4 (ROM / full)", "H2 ratio z6 (ROM / full)",
+    ]  # fmt: skip
+    row1 = next(ln for ln in out.splitlines() if ln.startswith("| fb1z | structured"))
+    cells = [c.strip() for c in row1.split("|")]
+    assert cells[6] == cells[7] == "-" and cells[8] != "-"

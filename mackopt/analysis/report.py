@@ -1266,6 +1266,12 @@ def write_report(
             "sensors": sensors,
             "positions": [positions[s] for s in sensors] if positions else None,
             "time_unit": romset.time_unit if romset is not None else None,
+            "set_sensors": list(romset.sensors) if romset is not None else None,
+            "set_positions": (
+                [positions[s] for s in romset.sensors]
+                if positions and romset is not None and all(s in positions for s in romset.sensors)
+                else None
+            ),
         },
         "structure": {
             "kind": st.kind,
@@ -1658,17 +1664,31 @@ def load_result(path: str | Path) -> dict:
 
 def _family_text(doc: dict) -> str:
     f = doc["family"]
-    return f"problem {doc['problem']!r}: sensors {f['sensors']}, time unit {f['time_unit']!r}"
+    sets = f" of the set {f['set_sensors']}" if f.get("set_sensors") else ""
+    return (f"problem {doc['problem']!r}: sensors {f['sensors']}{sets}, time unit "
+            f"{f['time_unit']!r}")  # fmt: skip
 
 
 def _same_family(a: dict, b: dict) -> bool:
+    """Same flow and sensors: the same ROM-set sensors (names and positions when both know
+    them; designs may use different subsets of them, as the paper's Table 2 does), or, for
+    results without that record, the same problem sensors."""
     fa, fb = a["family"], b["family"]
-    if fa["sensors"] != fb["sensors"] or fa["time_unit"] != fb["time_unit"]:
+    key = "set_sensors" if fa.get("set_sensors") and fb.get("set_sensors") else "sensors"
+    pkey = "set_positions" if key == "set_sensors" else "positions"
+    if fa[key] != fb[key] or fa["time_unit"] != fb["time_unit"]:
         return False
-    if fa.get("positions") and fb.get("positions"):
-        pa, pb = np.asarray(fa["positions"], float), np.asarray(fb["positions"], float)
+    if fa.get(pkey) and fb.get(pkey):
+        pa, pb = np.asarray(fa[pkey], float), np.asarray(fb[pkey], float)
         return bool(np.allclose(pa, pb, rtol=1e-9, atol=1e-12))
     return True
+
+
+def _compare_sensors(docs: list[dict]) -> list[str]:
+    """The performance sensors of the results, in the ROM set's order."""
+    used = {s for d in docs for s in d["family"]["sensors"]}
+    order = docs[0]["family"].get("set_sensors") or docs[0]["family"]["sensors"]
+    return [s for s in order if s in used] + sorted(used - set(order))
 
 
 def compare_results(paths: Sequence[str | Path]) -> list[dict]:
@@ -1718,6 +1738,10 @@ def _compare_rows(docs: list[dict]) -> list[dict]:
                     "hinf_KS": _num(rom.get("hinf_KS")),
                     "margins": _scalars(m),
                     "full_model": (f"{fm.get('kind')}: {_loop_verdict(full)}" if full else "-"),
+                    "table2_used": ((full or {}).get("table2_used") or {}).get("closed"),
+                    "table2_span": ((full or {}).get("table2") or {}).get("closed"),
+                    "table2_reference": ((full or {}).get("table2") or {}).get("reference"),
+                    "sensors": list(d["family"]["sensors"]),
                 }
             )
     return rows
@@ -1725,22 +1749,30 @@ def _compare_rows(docs: list[dict]) -> list[dict]:
 
 def compare_table(docs: list[dict]) -> str:
     """Markdown table of the results side by side (one row per controller)."""
-    sensors = docs[0]["family"]["sensors"]
+    sensors = _compare_sensors(docs)
+    rows = _compare_rows(docs)
+    refs = sorted({r["table2_reference"] for r in rows} - {None})
     head = ["result", "design", "set-up", "controller", "objective"]
     head += [f"H2 ratio {s} (ROM / full)" for s in sensors]
     head += ["‖S‖∞", "‖KS‖∞", "GM [dB]", "PM [deg]", "modulus margin", "delay margin"]
     head += ["full model: loop"]
+    if refs:
+        head += [f"Table 2 (full, / H2₀({', '.join(refs)})): used z / span"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
-    for r in _compare_rows(docs):
+    for r in rows:
         m = r["margins"]
         cells = [r["result"], r["design"], r["setup"], r["controller"], _f(r["objective"], 5)]
         cells += [
-            f"{_f(r['h2_ratio_rom'].get(s))} / {_f(r['h2_ratio_full'].get(s))}" for s in sensors
-        ]
+            f"{_f(r['h2_ratio_rom'].get(s))} / {_f(r['h2_ratio_full'].get(s))}"
+            if s in r["sensors"] else "-"
+            for s in sensors
+        ]  # fmt: skip
         cells += [_f(r["hinf_S"]), _f(r["hinf_KS"])]
         cells += [_f(m.get(k)) for k in ("gain_margin_db", "phase_margin", "modulus_margin",
                                           "delay_margin")]  # fmt: skip
         cells += [r["full_model"]]
+        if refs:
+            cells += [f"{_f(r['table2_used'])} / {_f(r['table2_span'])}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -1751,7 +1783,7 @@ def write_compare(docs: list[dict], out_dir: str | Path) -> tuple[Path, Path]:
     ``out_dir``; returns both paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    sensors = docs[0]["family"]["sensors"]
+    sensors = _compare_sensors(docs)
     rows = _compare_rows(docs)
     fig, (ax,) = _figure(size=(max(6.0, 1.2 * len(rows) * len(sensors) + 2), 4.5))
     idx = np.arange(len(sensors))

@@ -33,6 +33,13 @@ def _order(text: str) -> int | str:
     return v
 
 
+def _positive_int(text: str) -> int:
+    v = _order(text)
+    if v == "auto":
+        raise argparse.ArgumentTypeError("expected a positive integer, got 'auto'")
+    return int(v)
+
+
 def _positive_float(text: str) -> float:
     try:
         v = float(text)
@@ -72,6 +79,9 @@ def add_ident(sub: Any) -> None:
         "--hsv-tol", type=_positive_float, default=1e-4, help="relative HSV tolerance (auto order)"
     )
     p.add_argument(
+        "--max-order", type=_positive_int, default=None, help="cap on each automatic ERA order"
+    )
+    p.add_argument(
         "--d2c",
         choices=("auto", "foh", "zoh", "tustin", "impulse"),
         default="auto",
@@ -109,7 +119,7 @@ def _ident(args: argparse.Namespace) -> int:
     data = IdentData.load(args.data)
     cfg = IdentConfig(
         order=args.order,
-        era=EraConfig(hsv_tol=args.hsv_tol, unstable=args.unstable),
+        era=EraConfig(hsv_tol=args.hsv_tol, unstable=args.unstable, max_order=args.max_order),
         wy=WyConfig(tol=args.wy_tol),
         d2c=args.d2c,
         reg=args.reg,

@@ -1,0 +1,141 @@
+"""Write the paper's Mach 4.5 problem files (Table 2: Fb1z, Fb3z, Fb4z, Fb6z, Ff1z, Ff6z,
+and the appendix C variant of Fb6z with a looser W_KS) for the shipped ROM sets
+models/mack45_feedback.npz and models/mack45_feedforward.npz (models/make_mack45.py):
+
+    python problems/make_mack45.py
+
+Every file: minimize max_i ||T_{z_i w}||_2 over its sensors, s.t. ||W_S S||inf < 1 with
+W_S = 0.5 (feedback) and ||W_KS KS||inf < 1, order-5 tridiagonal strictly proper stable
+controller, 8 starts, judged on models/mack45_responses.npz (the full model's frequency
+data); the six-sensor designs add the noisy-sensor study (50 % of the r.m.s. of y).
+
+The paper gives no numbers for W_KS, only its role: a low-pass weight that limits the
+low-frequency actuator activity, active there for the feedback design. It is set here from
+the plant by a stated rule, so that it scales with any ROM set:
+
+    W_KS(s) = (1/kappa) * omega_c / (s + omega_c),   omega_c = 0.05 (below the bands of
+    both Mack modes, F ~ 0.12 and 0.2-0.35),
+
+    kappa = 1 / max_omega |T_yu(i omega)|                  (feedback: the gain at which the
+                                                            loop gain reaches 1),
+    kappa = max_omega |T_z6y~| / max_omega |T_z6u|          (feedforward: the gain that
+                                                            cancels z6's disturbance),
+
+so |KS| <= kappa at low frequency, rising 20 dB per decade above omega_c. The appendix C
+variant multiplies kappa by 10 (a higher |1/W_KS|).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from mackopt.romset import RomSet
+
+here = Path(__file__).resolve().parent
+MODELS = here.parent / "models"
+OMEGA_C = 0.05
+GRID = np.linspace(1e-3, 0.8, 4000)
+
+TABLE2 = {
+    "fb1z": ("feedback", ["z6"]),
+    "fb3z": ("feedback", ["z1", "z4", "z6"]),
+    "fb4z": ("feedback", ["z1", "z2", "z3", "z6"]),
+    "fb6z": ("feedback", ["z1", "z2", "z3", "z4", "z5", "z6"]),
+    "ff1z": ("feedforward", ["z6"]),
+    "ff6z": ("feedforward", ["z1", "z2", "z3", "z4", "z5", "z6"]),
+}
+
+
+def _peak(sys) -> float:
+    return float(np.max(np.abs(np.asarray(sys(1j * GRID)).ravel())))
+
+
+def kappa(rs: RomSet) -> float:
+    """The low-frequency |KS| allowance of the module doc for the ROM set ``rs``."""
+    if rs.setup == "feedback":
+        return 1.0 / _peak(rs.Tyu)
+    z = rs.sensors[-1]
+    return _peak(rs.Tzy(z)) / _peak(rs.Tzu(z))
+
+
+def problem_text(name: str, setup: str, zs: list[str], k: float, note: str = "") -> str:
+    tag = ("Fb" if setup == "feedback" else "Ff") + name[2:4]
+    h2 = "\n".join(f'[[requirement]]\nkind = "h2"\nchannel = "{z}"' for z in zs)
+    ws = (
+        '\n[[requirement]]\nname = "WS_S"\nkind = "hinf"\nchannel = "S"\nrole = "constraint"\n'
+        "bound = 1.0\nleft_weight = 0.5              # |S| < 2 (6 dB)\n"
+        if setup == "feedback"
+        else ""
+    )
+    noise = (
+        "\n# Noisy estimation sensor (the paper's figure 11): white noise of r.m.s. 50 % of the\n"
+        "# r.m.s. of y without control, over the data grid.\n[robustness]\nsensor_noise = 0.5\n"
+        if len(zs) == 6
+        else ""
+    )
+    zlist = ", ".join(zs)
+    return f"""# The paper's {tag} design (Table 2; section 4.2, problem 4.1){note} on mackopt's own ROM
+# set of the Mach 4.5 boundary layer (models/make_mack45.py; docs/paper-comparison.md):
+#   minimize max_i ||T_ziw||_2 over {zlist}
+#   s.t. {"||0.5 S||inf < 1, " if setup == "feedback" else ""}||W_KS KS||inf < 1,
+# with an order-5, tridiagonal, strictly proper and stable controller; judged on the full
+# linear model's frequency data at the sensors and 60 wall probes.
+# Written by problems/make_mack45.py (W_KS from the ROM set, see there).
+
+[problem]
+name = "mack45_{name}"
+description = "{tag}{note}: {setup} design with {zlist} on the Mach 4.5 ROM set"
+
+[plant]
+romset = "../models/mack45_{setup}.npz"
+setup = "{setup}"
+sensors = [{", ".join(f'"{z}"' for z in zs)}]
+
+[controller]
+structure = "tridiagonal"
+order = 5
+strictly_proper = true
+stable = true
+
+{h2}
+{ws}
+# W_KS = (1/kappa) omega_c/(s + omega_c): |KS| <= kappa = {k:.6g} at low frequency
+[[requirement]]
+name = "WKS_KS"
+kind = "hinf"
+channel = "KS"
+role = "constraint"
+bound = 1.0
+left_weight = {{ num = [{OMEGA_C / k:.6g}], den = [1.0, {OMEGA_C:g}] }}
+
+[objective]
+combine = "max"
+
+[starts]
+count = 8
+seed = 0
+
+[full_model]
+kind = "frequency-data"
+path = "../models/mack45_responses.npz"
+{noise}"""
+
+
+def main() -> None:
+    sets = {s: RomSet.load(MODELS / f"mack45_{s}.npz") for s in ("feedback", "feedforward")}
+    ks = {s: kappa(rs) for s, rs in sets.items()}
+    for name, (setup, zs) in TABLE2.items():
+        path = here / f"mack45_{name}.toml"
+        path.write_text(problem_text(name, setup, zs, ks[setup]))
+        print(f"wrote {path} (kappa {ks[setup]:.4g})")
+    path = here / "mack45_fb6z_ks10.toml"
+    text = problem_text("fb6z_ks10", "feedback", TABLE2["fb6z"][1], 10 * ks["feedback"],
+                        " with a 10x higher |1/W_KS| (appendix C)")  # fmt: skip
+    path.write_text(text)
+    print(f"wrote {path} (kappa {10 * ks['feedback']:.4g})")
+
+
+if __name__ == "__main__":
+    main()
