@@ -7,7 +7,8 @@ linearized Navier-Stokes model (docs/paper-comparison.md):
 ROM sets (mack45_feedback.npz, mack45_feedforward.npz): `mackopt ident` of the run's
 DATA files (data-feedback.npz: y = y_fb; data-feedforward.npz: y = y_ff; z1..z6; bilinear
 Crank-Nicolson sequences, identified exactly with ERA + the Tustin inverse) with the options
-below; the command, the data's source (profile, mesh size, dt, samples, commit, the flow
+below (each ERA order the smallest reproducing its response within 5 %, at most 24;
+unstable ERA modes removed; W_y within 2 %); the command, the data's source (profile, mesh size, dt, samples, commit, the flow
 command) and the fit errors are in each set's provenance (``RomSet.provenance``).
 
 Frequency data (mack45_responses.npz, the ``responses.npz`` layout of `mackopt flow
@@ -15,7 +16,7 @@ responses`): T(i omega) of w and u to y_ff, y_fb, z1..z6 and the 60 wall probes,
 same samples (pre-warped transform, :func:`mackopt.flow.impulse.frequency_responses`) on
 ``OMEGAS``. It is the ``[full_model]`` of problems/mack45_*.toml.
 
-    python models/make_mack45.py DIR [--out models] [--hsv-tol 2e-3] [--max-order 14]
+    python models/make_mack45.py DIR [--out models] [--target-error 0.05] [--max-order 24]
 """
 
 from __future__ import annotations
@@ -45,7 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=here, help="where to write (default models/)")
     p.add_argument("--name", default="mack45", help="file name prefix (default mack45)")
     p.add_argument("--hsv-tol", type=float, default=2e-3, help="ERA HSV tolerance")
-    p.add_argument("--max-order", type=int, default=14, help="cap on each ERA order")
+    p.add_argument("--max-order", type=int, default=24, help="cap on each ERA order")
+    p.add_argument("--target-error", type=float, default=0.05,
+                   help="each ERA order: the smallest within this relative error")  # fmt: skip
     p.add_argument("--wy-tol", type=float, default=0.02, help="W_y magnitude error")
     p.add_argument("--plots", action="store_true", help="data-vs-ROM PNGs in OUT/NAME_plots")
     a = p.parse_args(argv)
@@ -54,6 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = IdentConfig(
         era=EraConfig(hsv_tol=a.hsv_tol, max_order=a.max_order, unstable="remove"),
         wy=WyConfig(tol=a.wy_tol),
+        target_error=a.target_error,
     )
     command = "python models/make_mack45.py " + " ".join(sys.argv[1:] if argv is None else argv)
     summary: dict = {}

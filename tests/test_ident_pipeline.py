@@ -196,3 +196,22 @@ def test_noncausal_apparent_response_takes_tau_zy_from_the_onsets():
     assert doc["tau_zy_from"].startswith("onsets of z_w and y_w")
     assert abs(doc["tau_zy"] - 10.0) <= 2 * dt
     assert abs(doc["removed"] - 10.0) <= 2 * dt  # min(tau_zy, tau_zu = 25)
+
+
+def test_target_error_picks_the_smallest_order_within_it():
+    """``target_error``: each ERA order is the smallest reproducing the shifted response
+    within it (checked against order - 1, which must miss), at most the HSV order."""
+    from mackopt.ident.delay import shift
+    from mackopt.ident.era import era
+
+    data = _small_case()
+    base = identify(data)
+    res = identify(data, IdentConfig(target_error=0.02))
+    assert res.romset.meta["identification"]["target_error"] == 0.02
+    for name, (y, r) in res.responses.items():
+        e = res.era[name]
+        assert e.error_before <= 0.02
+        assert e.order <= base.era[name].order
+        if e.order > 1:
+            lower = era(shift(y, r), data.dt, order=e.order - 1, form="sampled")
+            assert lower.error_before > 0.02

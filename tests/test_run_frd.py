@@ -164,6 +164,13 @@ def test_table2_span_of_all_the_sets_sensors(frd):
     iz = ev.names.index("z1")
     used = d["table2_used"]
     assert used["closed"] == pytest.approx(ev.h2_closed[iz] / ev.h2_open[i2], rel=1e-12)
+    assert d["n_factor_saving"]["probe9"] == pytest.approx(ev.n_factor_saving[i9], rel=1e-12)
+    iend = int(np.argmax(ev.x))
+    assert d["n_factor_saving_end"]["name"] == ev.names[iend]
+    T_o, T_c = np.abs(ev.T_open[:, iend]), np.abs(ev.T_closed[:, iend])
+    assert d["n_factor_saving_end"]["saving"] == pytest.approx(
+        np.log(T_o.max() / T_c.max()), rel=1e-9
+    )
     d0, _ = frequency_data_evaluation(fm, K, ["z1"], G)  # default: the problem's sensors
     assert d0["table2"]["reference"] == "z1" and d0["table2_used"]["closed"] == pytest.approx(
         d0["h2_ratio"]["z1"], rel=1e-12

@@ -391,6 +391,16 @@ def frequency_data_evaluation(
         k = [idx[s] for s in span]
         t2 = table2_quantity(np.full(len(k), nan), ev.h2_open[k],
                              ev.h2_closed[k] if cl else None, ref_open, None, ref)  # fmt: skip
+    # N-factor saving ln(max|T_zw| / max|T^c_zw|) at the sensors and at the most downstream
+    # output with a known position (the paper's figure 8 quantity at the end of the domain)
+    dn = {s: (float(ev.n_factor_saving[idx[s]]) if cl else nan) for s in span}
+    xfin = np.where(np.isfinite(ev.x), ev.x, -np.inf)
+    iend = int(np.argmax(xfin)) if np.isfinite(xfin).any() else None
+    dn_end = {
+        "name": ev.names[iend] if iend is not None else None,
+        "x": float(ev.x[iend]) if iend is not None else nan,
+        "saving": float(ev.n_factor_saving[iend]) if iend is not None and cl else nan,
+    }
     ku = [idx[s] for s in sensors]
     t2_used = table2_quantity(np.full(len(ku), nan), ev.h2_open[ku],
                               ev.h2_closed[ku] if cl else None, ref_open, None, ref)  # fmt: skip
@@ -419,6 +429,8 @@ def frequency_data_evaluation(
         "modulus_margin_grid": 1.0 / ev.peak_S if cl and ev.peak_S > 0 else nan,
         "table2": t2,
         "table2_used": t2_used,
+        "n_factor_saving": dn,
+        "n_factor_saving_end": dn_end,
         "grid": {
             "n": int(ev.omegas.size),
             "omega_min": float(ev.omegas[0]),
@@ -1410,6 +1422,16 @@ def _frequency_data_md(fm: dict, lqg_doc: dict | None, sensors: list[str]) -> li
         ]
         cells += [f"{_f(t2.get('open'))} / {_f(t2.get('closed'))}"]
         lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    for name, d in parts:
+        end = d.get("n_factor_saving_end") or {}
+        if end.get("name") is not None:
+            per = ", ".join(f"{k} {_f(v)}" for k, v in (d.get("n_factor_saving") or {}).items())
+            lines.append(
+                f"* {name}: N-factor saving ln(max|T_zw| / max|T^c_zw|) = {_f(end['saving'])} "
+                f"at {end['name']} (x = {_f(end['x'])}, the most downstream point)"
+                + (f"; at the sensors: {per}" if per else "")
+            )
     lines.append("")
     for name, d in parts:
         nyq = d.get("stability") or d.get("true_loop")

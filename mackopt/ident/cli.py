@@ -82,6 +82,11 @@ def add_ident(sub: Any) -> None:
         "--max-order", type=_positive_int, default=None, help="cap on each automatic ERA order"
     )
     p.add_argument(
+        "--target-error", type=_positive_float, default=None,
+        help="automatic order: the smallest reproducing each response within this relative "
+        "l2 error (instead of --hsv-tol; capped by --max-order)",
+    )  # fmt: skip
+    p.add_argument(
         "--d2c",
         choices=("auto", "foh", "zoh", "tustin", "impulse"),
         default="auto",
@@ -124,6 +129,7 @@ def _ident(args: argparse.Namespace) -> int:
         d2c=args.d2c,
         reg=args.reg,
         remove_delays=not args.keep_delays,
+        target_error=args.target_error,
     )
     out = args.out if args.out is not None else args.data.with_suffix(".romset.npz")
     command = "mackopt " + " ".join(shlex.quote(a) for a in sys.argv[1:])

@@ -51,7 +51,7 @@ from mackopt.romset import RomSet, RomSetError
 from .apparent import apparent_impulse
 from .d2c import d2c
 from .delay import DelayConfig, DelayEstimate, SensorDelays, estimate_delay, sensor_delays, shift
-from .era import EraConfig, EraResult, era, remove_negative_real, stabilize
+from .era import EraConfig, EraResult, era, order_for_error, remove_negative_real, stabilize
 from .errors import IdentError
 from .quality import ModelQuality, assess, plot_model, plot_wy
 from .weights import WyConfig, WyFit, fit_wy, magnitude_from_impulse, magnitude_from_signal
@@ -229,6 +229,10 @@ class IdentConfig:
     inverse leaves a feedthrough of order ``dt g(0)/2``; H2 needs ``D = 0``).
     ``negative_real``: discrete modes on the non-positive real axis have no continuous
     equivalent: ``remove`` them (the Markov error after is reported) or raise.
+    ``target_error``: with ``order = "auto"``, each ERA order is the smallest whose Markov
+    parameters reproduce the (shifted) response within this relative l2 error
+    (:func:`~mackopt.ident.era.order_for_error`, capped by ``era.max_order``; where the cap
+    misses it, the HSV order capped as usual), instead of the HSV tolerance.
     ``apparent_noncausal_max``: an apparent response ``T_zy~`` whose dropped non-causal
     energy fraction exceeds it has no usable onset; ``tau_zy`` is then the difference of
     the onsets of ``z_w`` and ``y_w`` (always an upper bound of a causal ratio's delay).
@@ -245,6 +249,7 @@ class IdentConfig:
     strictly_proper: bool = True
     negative_real: Literal["remove", "error"] = "remove"
     apparent_noncausal_max: float = 0.01
+    target_error: float | None = None
 
 
 @dataclass
@@ -329,7 +334,16 @@ def _rom(
     h = np.asarray(y, dtype=float)[None, None, :] * dt
     try:
         form = "sampled" if cfg.d2c == "impulse" else cfg.era.form
-        res = era(y, dt, cfg.era, order=cfg.order, unstable="keep", hsv_tol=hsv_tol, form=form)
+        res = None
+        if cfg.target_error is not None and cfg.order == "auto":
+            try:  # the smallest order within the target (capped by era.max_order)
+                res = order_for_error(y, dt, cfg.target_error, cfg.era, unstable="keep",
+                                      form=form)  # fmt: skip
+            except IdentError:  # not reached below the cap: the cap (or the HSV order)
+                res = None
+        if res is None:
+            res = era(y, dt, cfg.era, order=cfg.order, unstable="keep", hsv_tol=hsv_tol,
+                      form=form)  # fmt: skip
         if cfg.negative_real == "remove" and cfg.d2c != "tustin":
             res = remove_negative_real(res, h)
         res = stabilize(res, h, cfg.era.unstable)
@@ -440,6 +454,8 @@ def identify(data: IdentData, config: IdentConfig | None = None, command: str = 
             "d2c": cfg.d2c,
             "order": cfg.order,
             "hsv_tol": cfg.era.hsv_tol,
+            "target_error": cfg.target_error,
+            "max_order": cfg.era.max_order,
             "reg": cfg.reg,
             "delay_method": cfg.delay.method,
             "delay_fraction": cfg.delay.fraction,

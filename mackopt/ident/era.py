@@ -266,30 +266,27 @@ def order_for_error(
     Y: Any, dt: float, target: float, config: EraConfig | None = None, **overrides: Any
 ) -> EraResult:
     """ERA model of the smallest order whose Markov parameters reproduce ``Y`` within the
-    relative l2 error ``target`` (one SVD; bisection over the order, which assumes the error
-    decreases with the order). Raises :class:`IdentError` if even the numerical rank misses.
-    """
+    relative l2 error ``target`` (one SVD; the orders are tried upwards, up to the numerical
+    rank or ``max_order``: the error need not fall monotonically, and the highest orders of
+    a nearly rank-deficient Hankel matrix can be ill-conditioned). Raises
+    :class:`IdentError` if no order up to there reaches it."""
     cfg = _config(config, overrides)
     prep = _prepare(Y, dt, cfg)
     rank = int(np.count_nonzero(prep.s > 1e-13 * prep.s[0]))
     hi = min(rank, cfg.max_order or rank)
-    err_hi = prep.error(prep.realize(hi))
-    if err_hi > target:
-        raise IdentError(
-            f"no ERA order up to {hi} reaches the relative error {target:g} (order {hi}: "
-            f"{err_hi:.3g})"
-        )
-    lo = 0  # error(lo) > target (order 0 predicts nothing)
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if prep.error(prep.realize(mid)) <= target:
-            hi = mid
-        else:
-            lo = mid
-    sysd = prep.realize(hi)
-    err = prep.error(sysd)
-    res = EraResult(sysd, prep.s, hi, prep.m, prep.n, prep.dt, error_before=err, error_after=err)
-    return stabilize(res, prep.h, cfg.unstable)
+    best = (np.inf, 0)
+    for r in range(1, hi + 1):
+        sysd = prep.realize(r)
+        err = prep.error(sysd)
+        best = min(best, (err, r))
+        if err <= target:
+            res = EraResult(sysd, prep.s, r, prep.m, prep.n, prep.dt, error_before=err,
+                            error_after=err)  # fmt: skip
+            return stabilize(res, prep.h, cfg.unstable)
+    raise IdentError(
+        f"no ERA order up to {hi} reaches the relative error {target:g} (best: order "
+        f"{best[1]}, {best[0]:.3g})"
+    )
 
 
 def _unstable_eigs(A: np.ndarray) -> list[complex]:
