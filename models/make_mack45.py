@@ -7,14 +7,15 @@ linearized Navier-Stokes model (docs/paper-comparison.md):
 ROM sets (mack45_feedback.npz, mack45_feedforward.npz): `mackopt ident` of the run's
 DATA files (data-feedback.npz: y = y_fb; data-feedforward.npz: y = y_ff; z1..z6; bilinear
 Crank-Nicolson sequences, identified exactly with ERA + the Tustin inverse) with the options
-below (each ERA order the smallest reproducing its response within 5 %, at most 24;
+below (each ERA order the smallest reproducing its response within 5 %, at most 24; the dead
+time of an apparent T_zy~ at least where it has 0.25 % of its energy, i.e. the same 5 %;
 unstable ERA modes removed; W_y within 2 %); the command, the data's source (profile, mesh size, dt, samples, commit, the flow
 command) and the fit errors are in each set's provenance (``RomSet.provenance``).
 
 Frequency data (mack45_responses.npz, the ``responses.npz`` layout of `mackopt flow
 responses`): T(i omega) of w and u to y_ff, y_fb, z1..z6 and the 60 wall probes, from the
 same samples (pre-warped transform, :func:`mackopt.flow.impulse.frequency_responses`) on
-``OMEGAS``. It is the ``[full_model]`` of problems/mack45_*.toml.
+``OMEGAS`` (270 frequencies in [0.004, 3]). It is the ``[full_model]`` of problems/mack45_*.toml.
 
     python models/make_mack45.py DIR [--out models] [--target-error 0.05] [--max-order 24]
 """
@@ -36,8 +37,10 @@ from mackopt.ident.weights import WyConfig
 
 here = Path(__file__).resolve().parent
 
-#: the full model's frequency grid [U_inf/delta0*]: 0.004 steps up to F = 0.6
-OMEGAS = 0.004 * np.arange(1, 151)
+#: the full model's frequency grid [U_inf/delta0*]: 0.004 steps up to F = 0.6, then 0.02
+#: steps up to 3 (where the controllers' loop gain has rolled off; the samples are exact
+#: Tustin samples, so any frequency is available: theta = atan(omega dt/2) 2/dt < pi/dt)
+OMEGAS = np.concatenate([0.004 * np.arange(1, 151), 0.6 + 0.02 * np.arange(1, 121)])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         era=EraConfig(hsv_tol=a.hsv_tol, max_order=a.max_order, unstable="remove"),
         wy=WyConfig(tol=a.wy_tol),
         target_error=a.target_error,
+        apparent_energy_drop=a.target_error**2,  # the delay may cost the same H2 error
     )
     command = "python models/make_mack45.py " + " ".join(sys.argv[1:] if argv is None else argv)
     summary: dict = {}

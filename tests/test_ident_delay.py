@@ -101,3 +101,21 @@ def test_section_4_1_bookkeeping():
     assert not sensor_delays("z1", "feedback", 140, 135, 15).consistent_with_setup
     with pytest.raises(IdentError, match="cannot remove"):
         shift(np.zeros(10), 9)
+
+
+def test_energy_onset_skips_a_small_early_bump():
+    """A 1 %-amplitude bump at t = 0..10 before the main response at k = 200: the onset
+    (1e-3 threshold) sees the bump, the energy onset (budget 1e-3 of the energy) does not;
+    the energy it drops is within the budget and one more sample would exceed it."""
+    from mackopt.ident.delay import energy_onset
+
+    y = np.zeros(600)
+    y[:10] = 0.01
+    k = np.arange(400)
+    y[200:] = np.exp(-k / 40.0) * np.sin(0.3 * k + 0.2)
+    assert estimate_delay(y, 1.0).samples == 0
+    e = energy_onset(y, 1e-3)
+    E = np.sum(y**2)
+    assert 195 <= e <= 201
+    assert np.sum(y[:e] ** 2) <= 1e-3 * E < np.sum(y[: e + 1] ** 2)
+    assert energy_onset(np.zeros(5), 1e-3) == 0

@@ -50,7 +50,15 @@ from mackopt.romset import RomSet, RomSetError
 
 from .apparent import apparent_impulse
 from .d2c import d2c
-from .delay import DelayConfig, DelayEstimate, SensorDelays, estimate_delay, sensor_delays, shift
+from .delay import (
+    DelayConfig,
+    DelayEstimate,
+    SensorDelays,
+    energy_onset,
+    estimate_delay,
+    sensor_delays,
+    shift,
+)
 from .era import EraConfig, EraResult, era, order_for_error, remove_negative_real, stabilize
 from .errors import IdentError
 from .quality import ModelQuality, assess, plot_model, plot_wy
@@ -233,6 +241,10 @@ class IdentConfig:
     parameters reproduce the (shifted) response within this relative l2 error
     (:func:`~mackopt.ident.era.order_for_error`, capped by ``era.max_order``; where the cap
     misses it, the HSV order capped as usual), instead of the HSV tolerance.
+    ``apparent_energy_drop``: the apparent response's onset is at least the dead time
+    before which it holds this fraction of its energy (``energy_onset``: dropping it costs
+    at most ``sqrt`` of it, 3 %, in H2), so that a small early bump or floor of the regularized ratio
+    does not hide the delay.
     ``apparent_noncausal_max``: an apparent response ``T_zy~`` whose dropped non-causal
     energy fraction exceeds it has no usable onset; ``tau_zy`` is then the difference of
     the onsets of ``z_w`` and ``y_w`` (always an upper bound of a causal ratio's delay).
@@ -249,6 +261,7 @@ class IdentConfig:
     strictly_proper: bool = True
     negative_real: Literal["remove", "error"] = "remove"
     apparent_noncausal_max: float = 0.01
+    apparent_energy_drop: float = 1e-3
     target_error: float | None = None
 
 
@@ -391,9 +404,13 @@ def identify(data: IdentData, config: IdentConfig | None = None, command: str = 
     for i, s in enumerate(data.sensors):
         est[f"Tzw/{s}"] = estimate_delay(data.z_w[i], dt, dl, name=f"z_w[{s}]")
         app_est = estimate_delay(app.h[i], dt, dl_app, name=f"apparent T_zy~ of {s}")
+        src[s] = "apparent onset"
+        k_energy = energy_onset(app.h[i], cfg.apparent_energy_drop)
+        if k_energy > app_est.samples:  # an early bump below the energy budget
+            app_est = replace(app_est, samples=k_energy)
+            src[s] = "apparent energy onset"
         k_diff = est[f"Tzw/{s}"].samples - est["Tyw"].samples
         noisy = float(app.noncausal[i]) > cfg.apparent_noncausal_max
-        src[s] = "apparent onset"
         if 0 <= k_diff < app_est.samples:  # both estimates are late-biased: take the earlier
             app_est = replace(app_est, samples=k_diff)
             src[s] = "onsets of z_w and y_w"

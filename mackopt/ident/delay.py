@@ -37,6 +37,7 @@ __all__ = [
     "DelayConfig",
     "DelayEstimate",
     "SensorDelays",
+    "energy_onset",
     "estimate_delay",
     "removable_delay",
     "sensor_delays",
@@ -136,6 +137,18 @@ def shift(y: Any, samples: int) -> np.ndarray:
             f"cannot remove {samples} samples of dead time from a record of {y.shape[-1]}"
         )
     return y[..., samples:]
+
+
+def energy_onset(y: Any, fraction: float) -> int:
+    """The largest sample ``k`` such that the samples before it hold at most ``fraction`` of
+    the energy ``sum y^2`` of the response: the dead time whose removal costs at most
+    ``sqrt(fraction)`` relative l2 (H2) error, however the response starts (a small early
+    bump of a regularized ratio does not hide the delay, as it does from the onset)."""
+    y = np.asarray(y, dtype=float)
+    e = np.cumsum(y * y)
+    if e.size == 0 or e[-1] <= 0:
+        return 0
+    return int(np.searchsorted(e, fraction * e[-1], side="right"))
 
 
 def removable_delay(tau_zy: int, tau_zu: int) -> int:

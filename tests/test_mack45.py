@@ -1,0 +1,80 @@
+"""The shipped Mach 4.5 files (docs/paper-comparison.md): the ROM sets identified from
+mackopt's own linearized solver carry their provenance and fit errors, the full model's
+frequency data match them (same sensors and positions), the problem files are what
+problems/make_mack45.py writes from the ROM sets, and they load."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mackopt.flow.sweep import load_responses
+from mackopt.problems import load_problem_file
+from mackopt.romset import RomSet
+
+ROOT = Path(__file__).resolve().parent.parent
+MODELS, PROBLEMS = ROOT / "models", ROOT / "problems"
+PAPER_Z = [933.2, 1029.4, 1125.6, 1317.9, 1510.2, 1766.7]  # VALIDATION.md section 1
+
+
+@pytest.mark.parametrize("setup", ["feedback", "feedforward"])
+def test_shipped_rom_sets_and_their_provenance(setup):
+    rs = RomSet.load(MODELS / f"mack45_{setup}.npz")
+    assert rs.setup == setup and rs.sensors == [f"z{i}" for i in range(1, 7)]
+    assert rs.meta["sensor_positions"] == pytest.approx(PAPER_Z, abs=1e-9)
+    prov = rs.provenance
+    src = prov["data"]
+    assert src["tool"] == "mackopt flow impulse" and src["profile"] == "default"
+    assert src["n"] == 388416 and src["dt"] == 2.0 and src["samples"] == 1600
+    assert src["commit"] and "flow impulse" in src["command"]
+    assert "make_mack45.py" in prov["command"]
+    ident = rs.meta["identification"]
+    assert ident["sampling"] == "bilinear" and ident["d2c"] == "tustin"
+    # every ROM within the 5 % target but where the order cap (24) stopped it
+    for name, err in prov["fit_errors"].items():
+        order = rs.models[name].nstates
+        assert err <= 0.05 + 1e-9 or order == ident["max_order"], (name, err, order)
+    # the dead times removed from Tzu and Tzy are common to both (section 4.1)
+    for s in rs.sensors:
+        assert rs.delays[f"Tzu/{s}"] == rs.delays[f"Tzy/{s}"] >= 0
+
+
+def test_full_model_data_match_the_rom_sets():
+    r = load_responses(MODELS / "mack45_responses.npz")
+    assert r["omegas"].size == 270 and r["omegas"][0] > 0 and r["omegas"][-1] == pytest.approx(3)
+    assert r["inputs"] == ["w", "u"]
+    pos = dict(zip(r["sensor_names"], r["sensor_x"], strict=True))
+    for i, z in enumerate(PAPER_Z, start=1):
+        assert pos[f"z{i}"] == pytest.approx(z, abs=1e-9)
+    assert pos["y_ff"] == pytest.approx(801.2) and pos["y_fb"] == pytest.approx(885.7)
+    assert sum(o.startswith("probe") for o in r["outputs"]) == 60
+    # the ROM of T_yu against the data it was identified from (its 5 % H2 fit)
+    rs = RomSet.load(MODELS / "mack45_feedback.npz")
+    om = r["omegas"]
+    T = r["T"][:, r["outputs"].index("y_fb"), r["inputs"].index("u")]
+    G = np.asarray(rs.Tyu(1j * om)).ravel()
+    l2 = np.sqrt(np.trapezoid(np.abs(G - T) ** 2, om) / np.trapezoid(np.abs(T) ** 2, om))
+    assert l2 < 0.1
+
+
+def test_problem_files_are_written_from_the_rom_sets():
+    sys.path.insert(0, str(PROBLEMS))
+    try:
+        import make_mack45 as mk
+    finally:
+        sys.path.pop(0)
+    sets = {s: RomSet.load(MODELS / f"mack45_{s}.npz") for s in ("feedback", "feedforward")}
+    for name, (setup, zs) in mk.TABLE2.items():
+        text = (PROBLEMS / f"mack45_{name}.toml").read_text()
+        assert text == mk.problem_text(name, setup, zs, mk.kappa(sets[setup]))
+        pf = load_problem_file(PROBLEMS / f"mack45_{name}.toml")
+        assert [r.channel for r in pf.problem.requirements if r.kind == "h2"] == zs
+        assert pf.full_model.kind == "frequency-data"
+    k = mk.kappa(sets["feedback"])
+    assert k == pytest.approx(1.0 / np.max(np.abs(sets["feedback"].Tyu(1j * mk.GRID))))
+    ks10 = (PROBLEMS / "mack45_fb6z_ks10.toml").read_text()
+    assert ks10 == mk.problem_text("fb6z_ks10", "feedback", mk.TABLE2["fb6z"][1], 10 * k,
+                                   " with a 10x higher |1/W_KS| (appendix C)")  # fmt: skip
