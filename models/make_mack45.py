@@ -9,8 +9,9 @@ DATA files (data-feedback.npz: y = y_fb; data-feedforward.npz: y = y_ff; z1..z6;
 Crank-Nicolson sequences, identified exactly with ERA + the Tustin inverse) with the options
 below (each ERA order the smallest reproducing its response within 5 %, at most 24; the dead
 time of an apparent T_zy~ at least where it has 0.25 % of its energy, i.e. the same 5 %;
-unstable ERA modes removed; W_y within 2 %); the command, the data's source (profile, mesh size, dt, samples, commit, the flow
-command) and the fit errors are in each set's provenance (``RomSet.provenance``).
+unstable ERA modes removed; W_y within 2 %); the command, the data's source (profile, mesh
+size, dt, samples, commit, the flow command) and the fit errors are in each set's
+provenance (``RomSet.provenance``).
 
 Frequency data (mack45_responses.npz, the ``responses.npz`` layout of `mackopt flow
 responses`): T(i omega) of w and u to y_ff, y_fb, z1..z6 and the 60 wall probes, from the

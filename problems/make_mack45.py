@@ -76,8 +76,9 @@ def problem_text(name: str, setup: str, zs: list[str], k: float, note: str = "")
         else ""
     )
     zlist = ", ".join(zs)
-    return f"""# The paper's {tag} design (Table 2; section 4.2, problem 4.1){note} on mackopt's own ROM
-# set of the Mach 4.5 boundary layer (models/make_mack45.py; docs/paper-comparison.md):
+    return f"""# The paper's {tag} design (Table 2; section 4.2, problem 4.1){note}
+# on mackopt's own ROM set of the Mach 4.5 boundary layer (models/make_mack45.py;
+# docs/paper-comparison.md):
 #   minimize max_i ||T_ziw||_2 over {zlist}
 #   s.t. {"||0.5 S||inf < 1, " if setup == "feedback" else ""}||W_KS KS||inf < 1,
 # with an order-5, tridiagonal, strictly proper and stable controller; judged on the full
