@@ -243,8 +243,8 @@ class IdentConfig:
     misses it, the HSV order capped as usual), instead of the HSV tolerance.
     ``apparent_energy_drop``: the apparent response's onset is at least the dead time
     before which it holds this fraction of its energy (``energy_onset``: dropping it costs
-    at most ``sqrt`` of it, 3 %, in H2), so that a small early bump or floor of the regularized ratio
-    does not hide the delay.
+    at most ``sqrt`` of it, 3 %, in H2), so that a small early bump or floor of the
+    regularized ratio does not hide the delay.
     ``apparent_noncausal_max``: an apparent response ``T_zy~`` whose dropped non-causal
     energy fraction exceeds it has no usable onset; ``tau_zy`` is then the difference of
     the onsets of ``z_w`` and ``y_w`` (always an upper bound of a causal ratio's delay).
@@ -473,6 +473,8 @@ def identify(data: IdentData, config: IdentConfig | None = None, command: str = 
             "hsv_tol": cfg.era.hsv_tol,
             "target_error": cfg.target_error,
             "max_order": cfg.era.max_order,
+            "apparent_energy_drop": cfg.apparent_energy_drop,
+            "apparent_noncausal_max": cfg.apparent_noncausal_max,
             "reg": cfg.reg,
             "delay_method": cfg.delay.method,
             "delay_fraction": cfg.delay.fraction,
