@@ -358,10 +358,11 @@ def _add_compare(sub: Any) -> None:
         "compare",
         help="put several result.json files of `mackopt run` side by side",
         description=(
-            "Read result.json files of `mackopt run` on the same performance sensors (e.g. "
-            "feedback and feedforward designs of one flow), print a table (objective, H2 "
-            "ratios, ||S||, ||KS||, margins, structured vs LQG) and write compare.md and "
-            "compare_h2.png."
+            "Read result.json files of `mackopt run` on one ROM set's performance sensors "
+            "(e.g. feedback and feedforward designs of one flow, or designs on subsets of "
+            "its sensors as in the paper's Table 2), print a table (objective, H2 ratios, "
+            "||S||, ||KS||, margins, structured vs LQG, the Table 2 columns with frequency "
+            "data) and write compare.md and compare_h2.png."
         ),
     )
     p.add_argument("results", metavar="RESULT.json", nargs="+", type=Path)

@@ -240,8 +240,9 @@ def test_compare_frequency_data_results(frd, tmp_path, capsys):
     out = capsys.readouterr().out
     rows = [ln for ln in out.splitlines() if ln.startswith("| feed")]
     assert len(rows) == 4 and all("frequency-data: stable" in r for r in rows), out
-    other = json.loads(a.read_text())  # the same result on other sensors: another problem
+    other = json.loads(a.read_text())  # the same result on another ROM set's sensors
     other["family"]["sensors"], other["problem"] = ["z2"], "other"
+    other["family"]["set_sensors"] = ["z2"]
     (tmp_path / "other.json").write_text(json.dumps(other))
     assert main(["compare", str(a), str(tmp_path / "other.json")]) == 2
     err = capsys.readouterr().err
