@@ -166,9 +166,11 @@ def impulse_ident_data(
         raise FlowError(f"setup must be one of {list(SETUP_SENSORS)}, got {setup!r}")
     names = list(imp["outputs"])
     ys = SETUP_SENSORS[setup]
-    for need in (ys, "w", "u"):
-        if need not in names and need not in imp["inputs"]:
-            raise FlowError(f"the impulse run has no {need!r} (outputs {names[:10]}...)")
+    if ys not in names:
+        raise FlowError(f"the impulse run has no output {ys!r} (outputs {names[:10]}...)")
+    for need in ("w", "u"):
+        if need not in imp["inputs"]:
+            raise FlowError(f"the impulse run has no input {need!r} (inputs {imp['inputs']})")
     iz = [i for i, s in enumerate(names) if s.startswith("z")]
     if not iz:
         raise FlowError("the impulse run has no performance sensor z*")
