@@ -1,7 +1,7 @@
 """Write the Mach 4.5 files shipped in models/ from an impulse run of mackopt's own
 linearized Navier-Stokes model (docs/paper-comparison.md):
 
-    mackopt flow impulse --profile default --dt 1 --samples 3000 --probes 60
+    mackopt flow impulse --profile default --dt 2 --samples 1600 --probes 60
     python models/make_mack45.py results/flow-paper-default
 
 ROM sets (mack45_feedback.npz, mack45_feedforward.npz): `mackopt ident` of the run's
@@ -19,6 +19,16 @@ same samples (pre-warped transform, :func:`mackopt.flow.impulse.frequency_respon
 ``OMEGAS`` (270 frequencies in [0.004, 3]). It is the ``[full_model]`` of problems/mack45_*.toml.
 
     python models/make_mack45.py DIR [--out models] [--target-error 0.05] [--max-order 24]
+
+Off-design frequency data (the paper's +-5 % free-stream velocity or density, sensors and
+actuator at the same physical positions; the ``[[robustness.off_design]]`` of the
+six-sensor problems): the same transform of an off-design impulse run, no identification,
+
+    mackopt flow impulse --profile default --U-change -5 --dt 4 --samples 900 --probes 60
+    python models/make_mack45.py results/flow-paper-default-U-5 --off-design U-5
+
+writes mack45_responses_U-5.npz (checked: the run is the named off-design case, and its
+outputs, probes and sensor positions are the nominal data's).
 """
 
 from __future__ import annotations
@@ -55,9 +65,14 @@ def main(argv: list[str] | None = None) -> int:
                    help="each ERA order: the smallest within this relative error")  # fmt: skip
     p.add_argument("--wy-tol", type=float, default=0.02, help="W_y magnitude error")
     p.add_argument("--plots", action="store_true", help="data-vs-ROM PNGs in OUT/NAME_plots")
+    p.add_argument("--off-design", metavar="TAG", default=None,
+                   help="write only NAME_responses_TAG.npz of an off-design run, e.g. U-5 "
+                   "(from --U-change -5) or rho+5 (--rho-change 5)")  # fmt: skip
     a = p.parse_args(argv)
     d = a.run / "impulse"
     a.out.mkdir(parents=True, exist_ok=True)
+    if a.off_design is not None:
+        return off_design(d, a.out, a.name, a.off_design)
     cfg = IdentConfig(
         era=EraConfig(hsv_tol=a.hsv_tol, max_order=a.max_order, unstable="remove"),
         wy=WyConfig(tol=a.wy_tol),
@@ -103,6 +118,31 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {path}: {OMEGAS.size} frequencies, {len(imp['outputs'])} outputs, "
           f"{path.stat().st_size / 1e3:.0f} kB")  # fmt: skip
     print(json.dumps(summary, indent=1, default=float))
+    return 0
+
+
+def off_design(d: Path, out: Path, name: str, tag: str) -> int:
+    """``NAME_responses_TAG.npz`` from the off-design impulse run in ``d`` (module docstring),
+    checked against the nominal ``NAME_responses.npz`` in ``out``."""
+    from mackopt.flow.sweep import load_responses
+
+    qty, pct = tag[: tag.index("-") if "-" in tag else tag.index("+")], tag.lstrip("Urho")
+    label = f"{qty}{float(pct):+g}%"  # the flow case's label, e.g. "U-5%"
+    imp = load_impulse(d / "impulse.npz")
+    if label not in str(imp["case"]):
+        raise SystemExit(f"{d}: the run is case {imp['case']!r}, not the off-design {label}")
+    nominal = load_responses(out / f"{name}_responses.npz")
+    for key in ("outputs", "inputs", "probe_x", "sensor_x"):
+        a, b = np.asarray(imp[key]), np.asarray(nominal[key])
+        same = a.shape == b.shape and (np.allclose(a, b) if a.dtype.kind == "f" else
+                                       np.array_equal(a, b))  # fmt: skip
+        if not same:
+            raise SystemExit(f"{d}: its {key} differ from the nominal data's")
+    path = save_responses(imp, OMEGAS, out / f"{name}_responses_{tag}.npz")
+    tail = float(tail_ratio(imp["Y"]).max())
+    print(f"wrote {path}: {label}, {OMEGAS.size} frequencies, dt = {imp['dt']:g}, "
+          f"{imp['Y'].shape[-1]} samples, tail ratio {tail:.3g}, "
+          f"{path.stat().st_size / 1e3:.0f} kB")  # fmt: skip
     return 0
 
 

@@ -7,7 +7,8 @@ models/mack45_feedback.npz and models/mack45_feedforward.npz (models/make_mack45
 Every file: minimize max_i ||T_{z_i w}||_2 over its sensors, s.t. ||W_S S||inf < 1 with
 W_S = 0.5 (feedback) and ||W_KS KS||inf < 1, order-5 tridiagonal strictly proper stable
 controller, 8 starts, judged on models/mack45_responses.npz (the full model's frequency
-data); the six-sensor designs add the noisy-sensor study (50 % of the r.m.s. of y).
+data); the six-sensor designs add the noisy-sensor study (50 % of the r.m.s. of y), and
+Fb6z and Ff6z the off-design full models present in models/ (``OFF_DESIGN``).
 
 The paper gives no numbers for W_KS, only its role: a low-pass weight that limits the
 low-frequency actuator activity, active there for the feedback design. It is set here from
@@ -37,6 +38,10 @@ here = Path(__file__).resolve().parent
 MODELS = here.parent / "models"
 OMEGA_C = 0.05
 GRID = np.linspace(1e-3, 0.8, 4000)
+
+#: off-design full models shipped as models/mack45_responses_<tag>.npz (models/make_mack45.py
+#: --off-design): the six-sensor designs are judged on those present
+OFF_DESIGN = ("U-5", "U+5", "rho-5", "rho+5")
 
 TABLE2 = {
     "fb1z": ("feedback", ["z6"]),
@@ -75,6 +80,17 @@ def problem_text(name: str, setup: str, zs: list[str], k: float, note: str = "")
         if len(zs) == 6
         else ""
     )
+    off = [t for t in OFF_DESIGN if (MODELS / f"mack45_responses_{t}.npz").exists()]
+    if len(zs) == 6 and off and name in ("fb6z", "ff6z"):
+        noise += (
+            "\n# Off design (the paper's figures 10 and 12): the full model at +-5 % free-stream\n"
+            "# velocity / density, sensors and actuator at the same physical positions.\n"
+        )
+        noise += "".join(
+            f'[[robustness.off_design]]\nname = "{t}%"\n'
+            f'path = "../models/mack45_responses_{t}.npz"\n'
+            for t in off
+        )
     zlist = ", ".join(zs)
     return f"""# The paper's {tag} design (Table 2; section 4.2, problem 4.1){note}
 # on mackopt's own ROM set of the Mach 4.5 boundary layer (models/make_mack45.py;

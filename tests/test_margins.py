@@ -187,3 +187,45 @@ def test_comparison_table():
     assert "H2 \\| full" in lines[2] and "hinf:S = 1.235" in lines[2] and "67.6" in lines[2]
     cells = [c.strip() for c in lines[3].strip("|").split("|")]
     assert cells[2] == "-" and cells[5] == "inf" and cells[7] == "inf"  # PM, DM infinite
+
+
+def test_sampled_margins_match_the_exact_ones_on_a_fine_grid():
+    """The margins from samples of L(j omega) (full-model data) against the exact crossings
+    of the state-space loop: equal to the grid's resolution; the sampled modulus margin is
+    an upper bound of the exact one."""
+    from mackopt.analysis.margins import loop_transfer, sampled_margins
+
+    G = control.tf([1.0], [1.0, 1.2, 1.0]) * control.tf([1.0], [1.0, 1.0])
+    K = -2.5  # positive feedback: L = -G K = 2.5 G, crossing -180 deg near omega = 1.6
+    ex = loop_margins(G, K)
+    om = np.linspace(0.0, 20.0, 20001)
+    L = nyquist_data(G, K, om)
+    sm = sampled_margins(om, L)
+    assert sm["method"] == "samples" and sm["closed_loop_stable"] is None
+    assert np.isfinite(ex["gain_margin"]) and np.isfinite(ex["phase_margin"])
+    assert sm["gain_margin"] == pytest.approx(ex["gain_margin"], rel=1e-5)
+    assert sm["phase_crossover"] == pytest.approx(ex["phase_crossover"], rel=1e-5)
+    assert sm["phase_margin"] == pytest.approx(ex["phase_margin"], abs=1e-3)
+    assert sm["gain_crossover"] == pytest.approx(ex["gain_crossover"], rel=1e-5)
+    assert sm["delay_margin"] == pytest.approx(ex["delay_margin"], rel=1e-4)
+    # min over samples 0.001 apart: above the exact minimum by O(h^2)
+    assert ex["modulus_margin"] <= sm["modulus_margin"] <= ex["modulus_margin"] * (1 + 1e-4)
+    # a coarse grid: the modulus margin stays an upper bound
+    coarse = sampled_margins(om[::500], L[::500])
+    assert coarse["modulus_margin"] >= ex["modulus_margin"] * (1 - 1e-12)
+    # |L| < 1 everywhere: no gain crossover (the paper's "phase margin infinite")
+    small = sampled_margins(om, 0.1 * L)
+    assert small["phase_margin"] == np.inf and np.isnan(small["gain_crossover"])
+    assert small["gain_margin"] == pytest.approx(10 * ex["gain_margin"], rel=1e-5)
+    assert np.allclose(loop_transfer(G, K)(1j * om[5]), L[5])
+
+
+def test_sampled_margins_bad_input():
+    from mackopt.analysis.margins import MarginError, sampled_margins
+
+    with pytest.raises(MarginError, match="same length"):
+        sampled_margins([0.0, 1.0, 2.0], [1.0, 2.0])
+    with pytest.raises(MarginError, match="increasing"):
+        sampled_margins([1.0, 0.5], [1.0, 2.0])
+    with pytest.raises(MarginError, match="non-finite or zero"):
+        sampled_margins([0.0, 1.0], [1.0, np.nan])

@@ -37,6 +37,7 @@ __all__ = [
     "loop_transfer",
     "sensitivity",
     "loop_margins",
+    "sampled_margins",
     "nyquist_data",
     "plot_nyquist",
     "comparison_table",
@@ -278,6 +279,98 @@ def loop_margins(G, K, omega: np.ndarray | None = None) -> dict:
         "gain_crossovers": w_gc,
         "phase_margins": pms,
         "closed_loop_stable": stable,
+    }
+
+
+def _level_crossings(f: np.ndarray, level: float) -> tuple[np.ndarray, np.ndarray]:
+    """Where the sampled real ``f`` crosses ``level``: left indices ``k`` and linear weights
+    ``t`` in [0, 1] between samples ``k`` and ``k + 1`` (a sample exactly at the level counts
+    once)."""
+    g = f - level
+    k = np.flatnonzero((g[:-1] * g[1:] < 0) | (g[:-1] == 0))
+    k = np.append(k, g.size - 2) if g.size > 1 and g[-1] == 0 else k
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(g[k] == g[k + 1], 0.0, g[k] / (g[k] - g[k + 1]))
+    return k, np.clip(t, 0.0, 1.0)
+
+
+def sampled_margins(omegas, L) -> dict:
+    """Gain, phase and modulus margins of a loop known only by samples ``L(j omega)`` (e.g.
+    ``L = -T_yu K`` on a full model's frequency data), same conventions and keys as
+    :func:`loop_margins` (``L`` already includes the minus sign of ``u = K y``).
+
+    ``omegas`` (rad/s, strictly increasing, >= 0) and ``L`` (complex, same length, no zero
+    sample). Between samples ``L`` is interpolated in polar form, linearly in ``ln|L|`` and
+    in the unwrapped phase (exact for a pure delay, which chords of the complex curve are
+    not): phase crossovers where the phase passes an odd multiple of 180 deg, gain crossovers
+    where ``|L| = 1``, both accurate to the grid's resolution (the phase must change by less
+    than 180 deg between samples). ``modulus_margin = min |1 + L|`` over the samples (an
+    *upper* bound of the exact margin: the curve between samples may come closer to -1),
+    ``sensitivity_peak`` its inverse. ``closed_loop_stable`` is not decided here (None: the
+    Nyquist count on the data does that); ``method`` = ``"samples"``.
+    """
+    om = np.asarray(omegas, dtype=float).ravel()
+    Lw = np.asarray(L, dtype=complex).ravel()
+    if om.size != Lw.size or om.size < 2:
+        raise MarginError(
+            f"omegas ({om.size}) and L ({Lw.size}) must have the same length, at least 2"
+        )
+    if not np.all(np.isfinite(om)) or np.any(np.diff(om) <= 0) or om[0] < 0:
+        raise MarginError("omegas must be finite, >= 0 and strictly increasing")
+    if not np.all(np.isfinite(Lw)) or np.any(Lw == 0):
+        raise MarginError("L has non-finite or zero samples")
+    lm, ph = np.log(np.abs(Lw)), np.unwrap(np.angle(Lw))
+
+    def at(k: np.ndarray, t: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return v[k] + t * (v[k + 1] - v[k])
+
+    ks, ts = [], []  # phase crossovers: every odd multiple of pi the phase passes
+    lo, hi = np.ceil((ph.min() - np.pi) / (2 * np.pi)), np.floor((ph.max() - np.pi) / (2 * np.pi))
+    for m in np.arange(lo, hi + 1):
+        k, t = _level_crossings(ph, np.pi * (2 * m + 1))
+        ks.append(k)
+        ts.append(t)
+    k, t = (np.concatenate(ks).astype(int), np.concatenate(ts)) if ks else (np.zeros(0, int),
+                                                                         np.zeros(0))  # fmt: skip
+    o = np.argsort(k + t, kind="stable")
+    k, t = k[o], t[o]
+    w_pc, l_pc = at(k, t, om), -np.exp(at(k, t, lm))
+    gms = 1.0 / np.abs(l_pc)
+    if gms.size:
+        i = int(np.argmin(np.abs(np.log(gms))))
+        gm, wpc = float(gms[i]), float(w_pc[i])
+    else:
+        gm, wpc = float("inf"), float("nan")
+    k, t = _level_crossings(lm, 0.0)
+    w_gc = at(k, t, om)
+    ph_gc = at(k, t, ph)
+    pms = np.remainder(np.degrees(ph_gc), 360.0) - 180.0
+    if pms.size:
+        i = int(np.argmin(np.abs(pms)))
+        pm, wgc = float(pms[i]), float(w_gc[i])
+    else:
+        pm, wgc = float("inf"), float("nan")
+    lag = np.remainder(ph_gc + np.pi, 2 * np.pi)
+    pos = w_gc > 0
+    dm = float(np.min(lag[pos] / w_gc[pos])) if np.any(pos) else float("inf")
+    d = np.abs(1.0 + Lw)
+    j = int(np.argmin(d))
+    return {
+        "gain_margin": gm,
+        "gain_margin_db": float(20 * np.log10(gm)) if np.isfinite(gm) else float("inf"),
+        "phase_crossover": wpc,
+        "phase_margin": pm,
+        "gain_crossover": wgc,
+        "delay_margin": dm,
+        "modulus_margin": float(d[j]),
+        "modulus_margin_freq": float(om[j]),
+        "sensitivity_peak": float(1.0 / d[j]) if d[j] > 0 else float("inf"),
+        "phase_crossovers": w_pc,
+        "gain_margins": gms,
+        "gain_crossovers": w_gc,
+        "phase_margins": pms,
+        "closed_loop_stable": None,
+        "method": "samples",
     }
 
 

@@ -1265,7 +1265,36 @@ def write_report(
         warnings += [f"{pf.path}: [robustness]: {m}" for m in noise_doc["warnings"]]
         timings["sensor_noise_s"] = time.perf_counter() - t
 
+    # -- off-design full models (the paper's figures 10 and 12)
+    off_doc, off_figs = None, None
+    if rob is not None and rob.off_design and noise_amp:
+        if not fevs:
+            warnings.append(
+                f"{pf.path}: [robustness].off_design: needs the nominal [full_model] as "
+                "frequency data (the reference level and margins); not evaluated"
+            )
+        else:
+            from .offdesign import off_design_study
+
+            t = time.perf_counter()
+            say(f"off design: {', '.join(rob.off_design)} ...")
+            ctrls = {"K": K, **({"LQG": K_lqg} if "LQG" in fevs else {})}
+            span = list(romset.sensors) if romset is not None else None
+            off_doc, off_figs = off_design_study(rob.off_design, ctrls, sensors, span, fevs, G)
+            for c in off_doc["conditions"]:
+                ev_k = c["controllers"]["K"]
+                if ev_k["stable"] is not True:
+                    warnings.append(
+                        f"{pf.path}: [robustness].off_design {c['name']!r} ({c['path']}): the "
+                        f"structured controller's loop is {ev_k['verdict']}"
+                    )
+            timings["off_design_s"] = time.perf_counter() - t
+
     # -- document
+    rob_doc = {
+        **({"sensor_noise": noise_doc} if noise_doc is not None else {}),
+        **({"off_design": off_doc} if off_doc is not None else {}),
+    }
     doc: dict[str, Any] = {
         "format": RESULT_FORMAT,
         "problem": prob.name,
@@ -1302,7 +1331,7 @@ def write_report(
         "controller": _ss_dict(K),
         "lqg": lqg_doc,
         "full_model": full_doc,
-        **({"robustness": {"sensor_noise": noise_doc}} if noise_doc is not None else {}),
+        **({"robustness": rob_doc} if rob_doc else {}),
         "warnings": warnings,
         "batch": {
             k: batch.summary.get(k)
@@ -1369,6 +1398,14 @@ def write_report(
         doc["figures"].append("noise_psd.png")
         if _plot_noise_profile(out / "noise_along_x.png", noise_figs, unit or "x"):
             doc["figures"].append("noise_along_x.png")
+    if off_figs is not None:
+        from .offdesign import plot_off_design, plot_off_design_nyquist
+
+        plot_off_design(off_figs, off_doc["reference_open"], out / "h2_off_design.png",
+                        unit or "x")  # fmt: skip
+        doc["figures"].append("h2_off_design.png")
+        if plot_off_design_nyquist(off_figs, "K", out / "nyquist_off_design.png"):
+            doc["figures"].append("nyquist_off_design.png")
     bode = {"K": K, **({"LQG": K_lqg} if K_lqg is not None else {})}
     _plot_bode(out / "controller_bode.png", om, bode)
     doc["figures"].append("controller_bode.png")
@@ -1544,6 +1581,11 @@ def _report_md(doc: dict, pf: Any, structured: dict, lqg_doc: dict | None, senso
     noise = (doc.get("robustness") or {}).get("sensor_noise")
     if noise:
         lines += _sensor_noise_md(noise, sensors, fm_doc.get("kind"))
+    off = (doc.get("robustness") or {}).get("off_design")
+    if off:
+        from .offdesign import off_design_md
+
+        lines += off_design_md(off)
     lines += ["## Requirements (exact norms)", ""]
     lines += ["| requirement | kind | channel | role | value | bound / weight | satisfied |"]
     lines += ["|---|---|---|---|---|---|---|"]
@@ -1764,9 +1806,22 @@ def _compare_rows(docs: list[dict]) -> list[dict]:
                     "table2_span": ((full or {}).get("table2") or {}).get("closed"),
                     "table2_reference": ((full or {}).get("table2") or {}).get("reference"),
                     "sensors": list(d["family"]["sensors"]),
+                    "off_design": _off_design_cells(d, "K" if kind == "structured" else "LQG"),
                 }
             )
     return rows
+
+
+def _off_design_cells(doc: dict, label: str) -> dict[str, dict]:
+    """Condition -> ``{table2, amplification, stable}`` of one controller of a result's
+    ``robustness.off_design`` (empty without it)."""
+    od = (doc.get("robustness") or {}).get("off_design") or {}
+    out = {}
+    for c in od.get("conditions", []):
+        e = (c.get("controllers") or {}).get(label)
+        if e is not None:
+            out[c["name"]] = {k: e.get(k) for k in ("table2", "amplification", "stable")}
+    return out
 
 
 def compare_table(docs: list[dict]) -> str:
@@ -1780,6 +1835,8 @@ def compare_table(docs: list[dict]) -> str:
     head += ["full model: loop"]
     if refs:
         head += [f"Table 2 (full, / H2₀({', '.join(refs)})): used z / span"]
+    conds = list(dict.fromkeys(c for r in rows for c in r["off_design"]))
+    head += [f"{c}: Table 2 / amplification" for c in conds]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
         m = r["margins"]
@@ -1795,6 +1852,12 @@ def compare_table(docs: list[dict]) -> str:
         cells += [r["full_model"]]
         if refs:
             cells += [f"{_f(r['table2_used'])} / {_f(r['table2_span'])}"]
+        for c in conds:
+            e = r["off_design"].get(c)
+            cells.append(
+                "-" if e is None else "UNSTABLE" if e["stable"] is False
+                else f"{_f(e['table2'])} / {_f(e['amplification'])}"
+            )  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

@@ -87,7 +87,8 @@ _GL_FLOAT_KEYS = ("U", "c_u", "c_d", "mu0", "mu2", "b", "sigma", "x_w", "x_u", "
 _GL_KEYS = ("n", "x_z", "sensors", *_GL_FLOAT_KEYS)
 _FRD_KEYS = ("path", "plant_unstable")
 _FULL_MODEL_KEYS = ("kind", "setup", *_FRD_KEYS, *_GL_KEYS)
-_ROBUSTNESS_KEYS = ("sensor_noise", "noise_rms", "noise_band")
+_ROBUSTNESS_KEYS = ("sensor_noise", "noise_rms", "noise_band", "off_design")
+_OFF_DESIGN_KEYS = ("name", "kind", *_FRD_KEYS)
 
 
 class ProblemError(ValueError):
@@ -153,12 +154,17 @@ class RobustnessSpec:
     default, the frequency-data grid's last frequency, else the upper end of the report's
     frequency grid). ``noise_rms``: instead of ``sensor_noise``, the noise r.m.s. itself
     (in the units of ``y``, over the same band), e.g. the paper's 50 % of the uncontrolled
-    r.m.s. of ``y_fb`` for the feedforward set-up as well. See docs/problem-files.md.
+    r.m.s. of ``y_fb`` for the feedforward set-up as well. ``off_design``: name -> the
+    full model at an off-design condition (``[[robustness.off_design]]``: a validated
+    frequency-data :class:`FullModelSpec` of the same sensors, e.g. the free stream's
+    velocity changed by -5 %), on which ``mackopt run`` judges the design beside the
+    nominal ``[full_model]``. See docs/problem-files.md.
     """
 
     sensor_noise: float | None = None
     noise_band: float | None = None
     noise_rms: float | None = None
+    off_design: dict[str, FullModelSpec] = field(default_factory=dict)
 
 
 @dataclass
@@ -1062,7 +1068,42 @@ def _load_robustness(ctx: _Ctx, data: Mapping, plant: LFTPlant) -> RobustnessSpe
                 "needs a noise-amplifier plant (a [plant].romset, or channels S and KS: the "
                 f"sensor noise n and the control u); this plant has no channels {missing}",
             )
-    return RobustnessSpec(sensor_noise=noise, noise_band=band, noise_rms=absolute)
+    off = _load_off_design(ctx, t.get("off_design"), f"{where}.off_design")
+    return RobustnessSpec(sensor_noise=noise, noise_band=band, noise_rms=absolute, off_design=off)
+
+
+def _load_off_design(ctx: _Ctx, v: Any, where: str) -> dict[str, FullModelSpec]:
+    """``[[robustness.off_design]]``: an array of tables ``{name, path[, kind, plant_unstable]}``,
+    each a frequency-data full model checked like ``[full_model]`` (same sensors and
+    positions as the ROM set, the set-up's measurement)."""
+    if v is None:
+        return {}
+    if not isinstance(v, list) or not all(isinstance(x, Mapping) for x in v):
+        raise ctx.error(
+            where,
+            f"expected an array of tables ([[robustness.off_design]] with name and path), got "
+            f"{_type_name(v)}",
+        )
+    if ctx.romset is None:
+        raise ctx.error(where, "needs a [plant].romset plant (the noise-amplifier set-up)")
+    out: dict[str, FullModelSpec] = {}
+    for i, t in enumerate(v):
+        w = f"{where}[{i}]"
+        ctx.check_keys(t, _OFF_DESIGN_KEYS, w)
+        if "name" not in t:
+            raise ctx.error(f"{w}.name", "required: the condition's label, e.g. 'U-5%'")
+        name = _get_str(ctx, t, "name", w)
+        if not name.strip():
+            raise ctx.error(f"{w}.name", "must not be empty")
+        if name in out:
+            raise ctx.error(f"{w}.name", f"{name!r} is given twice")
+        kind = _get_str(ctx, t, "kind", w, "frequency-data")
+        if kind != "frequency-data":
+            raise ctx.error(
+                f"{w}.kind", f"only 'frequency-data' is available off design, got {kind!r}"
+            )
+        out[name] = _load_frequency_data(ctx, t, ctx.romset.setup, w)
+    return out
 
 
 # ---------------------------------------------------------------------------- entry points
