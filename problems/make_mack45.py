@@ -23,7 +23,10 @@ the plant by a stated rule, so that it scales with any ROM set:
                                                             cancels z6's disturbance),
 
 so |KS| <= kappa at low frequency, rising 20 dB per decade above omega_c. The appendix C
-variant multiplies kappa by 10 (a higher |1/W_KS|).
+variant multiplies kappa by 10 (a higher |1/W_KS|); its first start is the Fb6z design
+(``--ks10-initial results/mack45_fb6z/result.json``), feasible for the looser weight, so
+that the variant's optimum is at most Fb6z's objective, as the paper's appendix finds
+(random starts alone reached a worse local optimum: 0.3725 vs 0.3570).
 """
 
 from __future__ import annotations
@@ -65,7 +68,23 @@ def kappa(rs: RomSet) -> float:
     return _peak(rs.Tzy(z)) / _peak(rs.Tzu(z))
 
 
-def problem_text(name: str, setup: str, zs: list[str], k: float, note: str = "") -> str:
+def _matrix(M) -> str:
+    return "[" + ", ".join("[" + ", ".join(repr(float(v)) for v in row) + "]" for row in M) + "]"
+
+
+def initial_text(K: dict | None) -> str:
+    """A ``[[starts.initial]]`` table of a controller ``{A, B, C, D}`` (full precision)."""
+    if K is None:
+        return ""
+    rows = "".join(f"{m} = {_matrix(K[m])}\n" for m in ("A", "B", "C", "D") if m in K)
+    return "# the first start: the Fb6z design (problems/make_mack45.py --ks10-initial)\n" + (
+        f"[[starts.initial]]\n{rows}"
+    )
+
+
+def problem_text(
+    name: str, setup: str, zs: list[str], k: float, note: str = "", initial: dict | None = None
+) -> str:
     tag = ("Fb" if setup == "feedback" else "Ff") + name[2:4]
     h2 = "\n".join(f'[[requirement]]\nkind = "h2"\nchannel = "{z}"' for z in zs)
     ws = (
@@ -133,14 +152,23 @@ combine = "max"
 [starts]
 count = 8
 seed = 0
-
+{initial_text(initial)}
 [full_model]
 kind = "frequency-data"
 path = "../models/mack45_responses.npz"
 {noise}"""
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+    import json
+
+    p = argparse.ArgumentParser(description="write problems/mack45_*.toml")
+    p.add_argument("--ks10-initial", type=Path, default=None, metavar="RESULT",
+                   help="result.json of mack45_fb6z: its controller is the first start of "
+                   "the appendix C variant (feasible: the looser W_KS admits it)")  # fmt: skip
+    a = p.parse_args(argv)
+    K0 = json.loads(a.ks10_initial.read_text())["controller"] if a.ks10_initial else None
     sets = {s: RomSet.load(MODELS / f"mack45_{s}.npz") for s in ("feedback", "feedforward")}
     ks = {s: kappa(rs) for s, rs in sets.items()}
     for name, (setup, zs) in TABLE2.items():
@@ -149,7 +177,7 @@ def main() -> None:
         print(f"wrote {path} (kappa {ks[setup]:.4g})")
     path = here / "mack45_fb6z_ks10.toml"
     text = problem_text("fb6z_ks10", "feedback", TABLE2["fb6z"][1], 10 * ks["feedback"],
-                        " with a 10x higher |1/W_KS| (appendix C)")  # fmt: skip
+                        " with a 10x higher |1/W_KS| (appendix C)", K0)  # fmt: skip
     path.write_text(text)
     print(f"wrote {path} (kappa {10 * ks['feedback']:.4g})")
 

@@ -6,6 +6,7 @@ problems/make_mack45.py writes from the ROM sets, and they load."""
 from __future__ import annotations
 
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -76,5 +77,47 @@ def test_problem_files_are_written_from_the_rom_sets():
     k = mk.kappa(sets["feedback"])
     assert k == pytest.approx(1.0 / np.max(np.abs(sets["feedback"].Tyu(1j * mk.GRID))))
     ks10 = (PROBLEMS / "mack45_fb6z_ks10.toml").read_text()
+    K0 = (tomllib.loads(ks10)["starts"].get("initial") or [None])[0]
     assert ks10 == mk.problem_text("fb6z_ks10", "feedback", mk.TABLE2["fb6z"][1], 10 * k,
-                                   " with a 10x higher |1/W_KS| (appendix C)")  # fmt: skip
+                                   " with a 10x higher |1/W_KS| (appendix C)", K0)  # fmt: skip
+
+
+def test_ks10_starts_from_a_feasible_fb6z_design():
+    """The appendix C variant's first start (a Fb6z design) meets the variant's looser
+    constraints (exact norms), so its optimum is at most that design's objective."""
+    import control
+
+    from mackopt.synthesis.verify import verify
+
+    pf = load_problem_file(PROBLEMS / "mack45_fb6z_ks10.toml")
+    K0 = tomllib.loads((PROBLEMS / "mack45_fb6z_ks10.toml").read_text())["starts"]["initial"][0]
+    v = verify(pf.problem, control.ss(K0["A"], K0["B"], K0["C"], K0["D"]))
+    assert all(v.satisfied.values()), v.norms
+    ws = next(r for r in v.norms if "KS" in r)
+    assert v.norms[ws] < 0.2  # about 1/10 of the bound it met in Fb6z (<= 1)
+
+
+def test_two_independent_paths_agree_on_the_default_profile():
+    """Issue 5's check on the shipped default-profile data: the transform of the
+    Crank-Nicolson impulse run (models/mack45_responses.npz) against direct sparse LU
+    solves of (i omega I - A) q = B f (models/mack45_direct_responses.npz, `mackopt flow
+    responses --profile default --f-range 0.02 0.4 20 --probes 60`) at the 20 common
+    frequencies: within 2e-4 of each channel's peak at the sensors (measured 8e-5) and 1e-3
+    at the probes (4e-4), and pointwise within 1 % at the sensors in the amplified band
+    F in [0.2, 0.3] (6e-4)."""
+    d = load_responses(MODELS / "mack45_direct_responses.npz")
+    r = load_responses(MODELS / "mack45_responses.npz")
+    assert d["profile"] == "default" and r["profile"].startswith("default (CN impulse")
+    assert d["outputs"] == r["outputs"] and d["inputs"] == r["inputs"]
+    assert np.allclose(d["probe_x"], r["probe_x"]) and np.allclose(d["sensor_x"], r["sensor_x"])
+    k = [int(np.argmin(np.abs(r["omegas"] - w))) for w in d["omegas"]]
+    assert np.allclose(r["omegas"][k], d["omegas"], atol=1e-12)
+    Ti, Td = r["T"][k], d["T"]
+    peak = np.abs(Td).max(axis=0, keepdims=True)
+    sensors = [i for i, o in enumerate(d["outputs"]) if not o.startswith("probe")]
+    err = np.abs(Ti - Td) / peak
+    assert err[:, sensors].max() < 2e-4
+    assert err.max() < 1e-3  # the probes near the outlet: their records' tails, 5e-3
+    band = (d["omegas"] >= 0.2) & (d["omegas"] <= 0.3)
+    rel = np.abs(Ti - Td)[band][:, sensors] / np.abs(Td)[band][:, sensors]
+    assert rel.max() < 0.01
