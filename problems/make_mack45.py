@@ -26,7 +26,8 @@ so |KS| <= kappa at low frequency, rising 20 dB per decade above omega_c. The ap
 variant multiplies kappa by 10 (a higher |1/W_KS|); its first start is the Fb6z design
 (``--ks10-initial results/mack45_fb6z/result.json``), feasible for the looser weight, so
 that the variant's optimum is at most Fb6z's objective, as the paper's appendix finds
-(random starts alone reached a worse local optimum: 0.3725 vs 0.3570).
+(random starts alone reached a worse local optimum: 0.3725 vs 0.3570), and its controller
+poles are bounded (``KS10_MAX_FREQUENCY``: without it the solves ran away to fast poles).
 """
 
 from __future__ import annotations
@@ -82,6 +83,13 @@ def initial_text(K: dict | None) -> str:
     )
 
 
+#: the appendix C variant's bound on the controller poles (rad per time unit, the disk form of
+#: docs/synthesis.md): ~10x the second-mode band; without it the looser W_KS lets the
+#: solves run away to fast poles (0 of 4 starts verified); the Fb6z design's poles are
+#: below 1.4, so it stays feasible and the comparison fair
+KS10_MAX_FREQUENCY = 3.0
+
+
 def problem_text(
     name: str, setup: str, zs: list[str], k: float, note: str = "", initial: dict | None = None
 ) -> str:
@@ -110,6 +118,13 @@ def problem_text(
             f'path = "../models/mack45_responses_{t}.npz"\n'
             for t in off
         )
+    solver = (
+        "# bound on the controller's poles (problems/make_mack45.py: KS10_MAX_FREQUENCY)\n"
+        f"[solver]\ncontroller_max_frequency = {KS10_MAX_FREQUENCY}\n"
+        'max_frequency_form = "disk"\n\n'
+        if initial is not None
+        else ""
+    )
     zlist = ", ".join(zs)
     return f"""# The paper's {tag} design (Table 2; section 4.2, problem 4.1){note}
 # on mackopt's own ROM set of the Mach 4.5 boundary layer (models/make_mack45.py;
@@ -146,7 +161,7 @@ role = "constraint"
 bound = 1.0
 left_weight = {{ num = [{OMEGA_C / k:.6g}], den = [1.0, {OMEGA_C:g}] }}
 
-[objective]
+{solver}[objective]
 combine = "max"
 
 [starts]

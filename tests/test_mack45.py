@@ -6,7 +6,6 @@ problems/make_mack45.py writes from the ROM sets, and they load."""
 from __future__ import annotations
 
 import sys
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +14,11 @@ import pytest
 from mackopt.flow.sweep import load_responses
 from mackopt.problems import load_problem_file
 from mackopt.romset import RomSet
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib  # type: ignore[no-redef]
 
 ROOT = Path(__file__).resolve().parent.parent
 MODELS, PROBLEMS = ROOT / "models", ROOT / "problems"
@@ -95,6 +99,9 @@ def test_ks10_starts_from_a_feasible_fb6z_design():
     assert all(v.satisfied.values()), v.norms
     ws = next(r for r in v.norms if "KS" in r)
     assert v.norms[ws] < 0.2  # about 1/10 of the bound it met in Fb6z (<= 1)
+    # and inside the variant's disk bound on the controller poles
+    bound = pf.problem.options.controller_max_frequency
+    assert bound == 3.0 and np.abs(np.linalg.eigvals(np.array(K0["A"]))).max() < bound
 
 
 def test_two_independent_paths_agree_on_the_default_profile():
@@ -121,3 +128,52 @@ def test_two_independent_paths_agree_on_the_default_profile():
     band = (d["omegas"] >= 0.2) & (d["omegas"] <= 0.3)
     rel = np.abs(Ti - Td)[band][:, sensors] / np.abs(Td)[band][:, sensors]
     assert rel.max() < 0.01
+
+
+def _delay_change(om: np.ndarray, T: np.ndarray, T0: np.ndarray) -> float:
+    """Change of the group delay of ``T`` from ``T0`` (one channel, same grid):
+    ``-d arg(T conj T0) / d omega``, weighted by ``|T T0|`` over the band where both are
+    above a tenth of their peaks (the phase of the product moves slowly on the grid even
+    where each phase turns by more than pi per step)."""
+    ph = np.unwrap(np.angle(T * np.conj(T0)))
+    d = -np.gradient(ph, om)
+    w = np.abs(T * T0)
+    band = (np.abs(T) > 0.1 * np.abs(T).max()) & (np.abs(T0) > 0.1 * np.abs(T0).max())
+    return float(np.sum((w * d)[band]) / np.sum(w[band]))
+
+
+OFF_DESIGN = sorted(MODELS.glob("mack45_responses_*.npz"))
+
+
+def test_off_design_data_are_the_nominal_sensors_at_other_conditions():
+    """models/mack45_responses_<tag>.npz (the +-5 % free-stream velocity / density impulse
+    runs): the nominal outputs, probes, sensor positions and grid; the flow case they
+    name; and the physics the paper describes (figure 12a): a velocity change alters the
+    convective delay w -> z6 in the nominal time unit by about tau0 (1/(1 + dU) - 1), tau0 =
+    (x_z6 - x_w)/c ~ 1960 at c ~ 0.9, a density change hardly (|change| < 1 % of tau0).
+    The problem files Fb6z and Ff6z judge their designs on each of them."""
+    nom = load_responses(MODELS / "mack45_responses.npz")
+    iw, iz = nom["inputs"].index("w"), nom["outputs"].index("z6")
+    sx = dict(zip(nom["sensor_names"], nom["sensor_x"], strict=True))
+    tau0 = (sx["z6"] - 4.1) / 0.9
+    for p in OFF_DESIGN:
+        tag = p.stem.split("_")[-1]  # U-5, rho+5
+        r = load_responses(p)
+        assert f"[{tag}%]" in r["case"], (p, r["case"])
+        for key in ("outputs", "inputs", "sensor_names"):
+            assert list(r[key]) == list(nom[key]), key
+        for key in ("omegas", "probe_x", "sensor_x"):
+            assert np.allclose(r[key], nom[key]), key
+        assert np.all(np.isfinite(r["T"])) and not np.allclose(r["T"], nom["T"])
+        dtau = _delay_change(r["omegas"], r["T"][:, iz, iw], nom["T"][:, iz, iw]) / tau0
+        change = float(tag[tag.index("-") if "-" in tag else tag.index("+") :]) / 100
+        if tag.startswith("U"):
+            expect = 1.0 / (1.0 + change) - 1.0
+            assert 0.5 < dtau / expect < 1.5, (tag, dtau, expect)
+        else:
+            assert abs(dtau) < 0.01, (tag, dtau)
+    for name in ("fb6z", "ff6z"):
+        pf = load_problem_file(PROBLEMS / f"mack45_{name}.toml")
+        assert sorted(pf.robustness.off_design) == sorted(
+            f"{p.stem.split('_')[-1]}%" for p in OFF_DESIGN
+        )
