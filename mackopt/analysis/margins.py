@@ -242,28 +242,37 @@ def loop_margins(G, K, omega: np.ndarray | None = None) -> dict:
     stable = stable_poles(poles)[0]
 
     w_pc, l_pc = _phase_crossovers(L, band)
+    w_gc, l_gc = _gain_crossovers(L, band)
+    S = sensitivity(G, K)
+    s_peak, s_freq = control.linfnorm(S)
+    s_peak = float(s_peak)
+    mm = 1.0 / s_peak if s_peak > 0 else float("inf")
+    return _margins(w_pc, np.abs(l_pc), w_gc, np.angle(l_gc), mm, float(s_freq), stable)
+
+
+def _margins(
+    w_pc: np.ndarray, l_pc: np.ndarray, w_gc: np.ndarray, ph_gc: np.ndarray, mm: float,
+    mm_freq: float, stable: bool | None,
+) -> dict:  # fmt: skip
+    """The margin dict of :func:`loop_margins` from the crossings: phase crossovers ``w_pc``
+    with ``|L|`` there (``l_pc``), gain crossovers ``w_gc`` with the phase of ``L`` there
+    (``ph_gc``, rad), the modulus margin and its frequency."""
     with np.errstate(divide="ignore"):
-        gms = 1.0 / np.abs(l_pc)
+        gms = 1.0 / np.asarray(l_pc, dtype=float)
     if gms.size and np.isfinite(gms).any():
         i = int(np.argmin(np.abs(np.log(gms))))
         gm, wpc = float(gms[i]), float(w_pc[i])
     else:
         gm, wpc = float("inf"), float("nan")
-
-    w_gc, l_gc = _gain_crossovers(L, band)
-    pms = np.remainder(np.angle(l_gc, deg=True), 360.0) - 180.0
+    pms = np.remainder(np.degrees(ph_gc), 360.0) - 180.0
     if pms.size:
         i = int(np.argmin(np.abs(pms)))
         pm, wgc = float(pms[i]), float(w_gc[i])
     else:
         pm, wgc = float("inf"), float("nan")
-    lag = np.remainder(np.angle(l_gc) + np.pi, 2 * np.pi)  # phase lag that reaches -1
+    lag = np.remainder(np.asarray(ph_gc) + np.pi, 2 * np.pi)  # phase lag that reaches -1
     pos = w_gc > 0
     dm = float(np.min(lag[pos] / w_gc[pos])) if np.any(pos) else float("inf")
-
-    S = sensitivity(G, K)
-    s_peak, s_freq = control.linfnorm(S)
-    s_peak = float(s_peak)
     return {
         "gain_margin": gm,
         "gain_margin_db": float(20 * np.log10(gm)) if np.isfinite(gm) else float("inf"),
@@ -271,9 +280,9 @@ def loop_margins(G, K, omega: np.ndarray | None = None) -> dict:
         "phase_margin": pm,
         "gain_crossover": wgc,
         "delay_margin": dm,
-        "modulus_margin": 1.0 / s_peak if s_peak > 0 else float("inf"),
-        "modulus_margin_freq": float(s_freq),
-        "sensitivity_peak": s_peak,
+        "modulus_margin": mm,
+        "modulus_margin_freq": mm_freq,
+        "sensitivity_peak": 1.0 / mm if mm > 0 else float("inf"),
         "phase_crossovers": w_pc,
         "gain_margins": gms,
         "gain_crossovers": w_gc,
@@ -334,44 +343,12 @@ def sampled_margins(omegas, L) -> dict:
                                                                          np.zeros(0))  # fmt: skip
     o = np.argsort(k + t, kind="stable")
     k, t = k[o], t[o]
-    w_pc, l_pc = at(k, t, om), -np.exp(at(k, t, lm))
-    gms = 1.0 / np.abs(l_pc)
-    if gms.size:
-        i = int(np.argmin(np.abs(np.log(gms))))
-        gm, wpc = float(gms[i]), float(w_pc[i])
-    else:
-        gm, wpc = float("inf"), float("nan")
+    w_pc, l_pc = at(k, t, om), np.exp(at(k, t, lm))
     k, t = _level_crossings(lm, 0.0)
-    w_gc = at(k, t, om)
-    ph_gc = at(k, t, ph)
-    pms = np.remainder(np.degrees(ph_gc), 360.0) - 180.0
-    if pms.size:
-        i = int(np.argmin(np.abs(pms)))
-        pm, wgc = float(pms[i]), float(w_gc[i])
-    else:
-        pm, wgc = float("inf"), float("nan")
-    lag = np.remainder(ph_gc + np.pi, 2 * np.pi)
-    pos = w_gc > 0
-    dm = float(np.min(lag[pos] / w_gc[pos])) if np.any(pos) else float("inf")
     d = np.abs(1.0 + Lw)
     j = int(np.argmin(d))
-    return {
-        "gain_margin": gm,
-        "gain_margin_db": float(20 * np.log10(gm)) if np.isfinite(gm) else float("inf"),
-        "phase_crossover": wpc,
-        "phase_margin": pm,
-        "gain_crossover": wgc,
-        "delay_margin": dm,
-        "modulus_margin": float(d[j]),
-        "modulus_margin_freq": float(om[j]),
-        "sensitivity_peak": float(1.0 / d[j]) if d[j] > 0 else float("inf"),
-        "phase_crossovers": w_pc,
-        "gain_margins": gms,
-        "gain_crossovers": w_gc,
-        "phase_margins": pms,
-        "closed_loop_stable": None,
-        "method": "samples",
-    }
+    out = _margins(w_pc, l_pc, at(k, t, om), at(k, t, ph), float(d[j]), float(om[j]), None)
+    return {**out, "method": "samples"}
 
 
 # ---------------------------------------------------------------------------- Nyquist
