@@ -1,0 +1,55 @@
+"""The paper's robustness headline (section "performance robustness", figure 12d) on
+mackopt's own Mach 4.5 model, end to end from the shipped files: the six-sensor feedforward
+design beats the feedback one on the nominal flow, and loses to it when the free-stream
+velocity changes by +-5 % (the controllers act out of phase once the convective delays
+change): the feedforward controller then amplifies the disturbance (its local H2 norm above
+the uncontrolled one at the same condition, by more than 20 %), while the feedback one keeps
+the Table 2 level below the uncontrolled flow's. The first two starts of each problem (the
+batch's best starts, 2 workers, about 1.5 min)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from mackopt.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+PROBLEMS, MODELS = ROOT / "problems", ROOT / "models"
+CONDITIONS = [t for t in ("U-5", "U+5") if (MODELS / f"mack45_responses_{t}.npz").exists()]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    out = {}
+    for name in ("fb6z", "ff6z"):
+        d = tmp_path_factory.mktemp(name)
+        argv = ["run", str(PROBLEMS / f"mack45_{name}.toml"), "--starts", "2", "--jobs", "2",
+                "--out", str(d), "-q", "--no-lqg"]  # fmt: skip
+        assert main(argv) == 0
+        out[name] = json.loads((d / "result.json").read_text())
+    return out
+
+
+def test_velocity_changes_break_the_feedforward_design(runs):
+    assert CONDITIONS == ["U-5", "U+5"], "the velocity off-design data are shipped"
+    fb, ff = (runs[n]["robustness"]["off_design"] for n in ("fb6z", "ff6z"))
+    assert runs["fb6z"]["verified"] and runs["ff6z"]["verified"]
+    # nominal: both below the uncontrolled level, feedforward better (paper 0.73 vs 0.92)
+    nom_fb, nom_ff = fb["nominal"]["controllers"]["K"], ff["nominal"]["controllers"]["K"]
+    assert nom_ff["table2"] < nom_fb["table2"] < 1.05
+    assert nom_ff["amplification"] < 1 and nom_fb["amplification"] < 1
+    for cf, cb in zip(ff["conditions"], fb["conditions"], strict=True):
+        assert cf["name"] == cb["name"] and cf["name"] in ("U-5%", "U+5%")
+        ef, eb = cf["controllers"]["K"], cb["controllers"]["K"]
+        assert ef["stable"] is True and eb["stable"] is True, cf["name"]
+        # feedforward: amplifies, and ends above the uncontrolled flow at that condition
+        assert ef["amplification"] > 1.2, (cf["name"], ef)
+        assert ef["table2"] > cf["open_table2"], (cf["name"], ef)
+        # feedback: still below the uncontrolled flow, and better than feedforward
+        assert eb["table2"] < cb["open_table2"], (cb["name"], eb)
+        assert eb["table2"] < ef["table2"] and eb["amplification"] < ef["amplification"]
+        # its loop keeps a margin (the modulus margin on the data)
+        assert eb["margins"]["modulus_margin"] > 0.1
