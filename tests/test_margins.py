@@ -208,11 +208,16 @@ def test_sampled_margins_match_the_exact_ones_on_a_fine_grid():
     assert sm["phase_margin"] == pytest.approx(ex["phase_margin"], abs=1e-3)
     assert sm["gain_crossover"] == pytest.approx(ex["gain_crossover"], rel=1e-5)
     assert sm["delay_margin"] == pytest.approx(ex["delay_margin"], rel=1e-4)
-    # min over samples 0.001 apart: above the exact minimum by O(h^2)
-    assert ex["modulus_margin"] <= sm["modulus_margin"] <= ex["modulus_margin"] * (1 + 1e-4)
-    # a coarse grid: the modulus margin stays an upper bound
-    coarse = sampled_margins(om[::500], L[::500])
-    assert coarse["modulus_margin"] >= ex["modulus_margin"] * (1 - 1e-12)
+    # samples 0.001 apart: the interpolant within 1e-6, the raw minimum above it by O(h^2)
+    assert sm["modulus_margin"] == pytest.approx(ex["modulus_margin"], rel=1e-6)
+    assert ex["modulus_margin"] <= sm["modulus_margin_samples"] <= ex["modulus_margin"] * 1.0001
+    # a coarse grid (step 0.1): the raw minimum stays an upper bound (measured +6.2 %), the
+    # polar interpolant is ten times closer (+0.6 %)
+    coarse = sampled_margins(om[::100], L[::100])
+    assert coarse["modulus_margin_samples"] >= ex["modulus_margin"] * (1 - 1e-12)
+    err_i = abs(coarse["modulus_margin"] / ex["modulus_margin"] - 1)
+    err_s = coarse["modulus_margin_samples"] / ex["modulus_margin"] - 1
+    assert err_i < 0.01 and err_i < err_s / 5, (err_i, err_s)
     # |L| < 1 everywhere: no gain crossover (the paper's "phase margin infinite")
     small = sampled_margins(om, 0.1 * L)
     assert small["phase_margin"] == np.inf and np.isnan(small["gain_crossover"])

@@ -88,8 +88,9 @@ def test_off_design_agrees_with_state_space(off, setup):
     """Per condition and controller: the loop verdict = the closed-loop eigenvalues', the
     Table 2 quantity over the nominal uncontrolled z1 and the amplification (= the H2 ratio
     at z1, the span of one sensor) = Lyapunov within the quadrature error (1e-4); feedback
-    margins on the data = the exact crossings of the state-space loop (grid step 0.005), the
-    sampled modulus margin an upper bound within 1e-3; the nominal row = [full_model]'s."""
+    margins on the data = the exact crossings of the state-space loop (grid step 0.005;
+    the modulus margin within 1e-3, its raw sample minimum an upper bound); the nominal row
+    = [full_model]'s."""
     doc = off[setup]
     od = doc["robustness"]["off_design"]
     assert [c["name"] for c in od["conditions"]] == list(CONDITIONS)
@@ -131,7 +132,8 @@ def test_off_design_agrees_with_state_space(off, setup):
                 else:
                     assert m[key] == "inf", key
             mm = ex["modulus_margin"]
-            assert mm * (1 - 1e-9) <= m["modulus_margin"] <= mm * (1 + 1e-3)
+            assert m["modulus_margin"] == pytest.approx(mm, rel=1e-3)
+            assert mm * (1 - 1e-9) <= m["modulus_margin_samples"] <= mm * (1 + 1e-3)
             nm = od["nominal"]["controllers"][lab]["margins"]["modulus_margin"]
             assert m["change_from_nominal"]["modulus_margin"] == pytest.approx(
                 m["modulus_margin"] / nm - 1, rel=1e-9

@@ -312,11 +312,12 @@ def sampled_margins(omegas, L) -> dict:
     sample). Between samples ``L`` is interpolated in polar form, linearly in ``ln|L|`` and
     in the unwrapped phase (exact for a pure delay, which chords of the complex curve are
     not): phase crossovers where the phase passes an odd multiple of 180 deg, gain crossovers
-    where ``|L| = 1``, both accurate to the grid's resolution (the phase must change by less
-    than 180 deg between samples). ``modulus_margin = min |1 + L|`` over the samples (an
-    *upper* bound of the exact margin: the curve between samples may come closer to -1),
-    ``sensitivity_peak`` its inverse. ``closed_loop_stable`` is not decided here (None: the
-    Nyquist count on the data does that); ``method`` = ``"samples"``.
+    where ``|L| = 1``, and ``modulus_margin = min |1 + L|`` over the interpolant (32 points
+    per interval), ``sensitivity_peak`` its inverse; all accurate to the grid's resolution
+    (the phase must change by less than 180 deg between samples). ``modulus_margin_samples``:
+    the minimum over the samples alone (an upper bound of the exact margin).
+    ``closed_loop_stable`` is not decided here (None: the Nyquist count on the data does
+    that); ``method`` = ``"samples"``.
     """
     om = np.asarray(omegas, dtype=float).ravel()
     Lw = np.asarray(L, dtype=complex).ravel()
@@ -346,9 +347,18 @@ def sampled_margins(omegas, L) -> dict:
     w_pc, l_pc = at(k, t, om), np.exp(at(k, t, lm))
     k, t = _level_crossings(lm, 0.0)
     d = np.abs(1.0 + Lw)
+    # the same polar interpolant, 32 points per interval, for the distance to -1
+    sub = np.linspace(0.0, 1.0, 32, endpoint=False)
+    Li = np.exp((lm[:-1, None] + sub * np.diff(lm)[:, None])
+                + 1j * (ph[:-1, None] + sub * np.diff(ph)[:, None]))  # fmt: skip
+    di = np.abs(1.0 + Li)
+    ki = np.unravel_index(int(np.argmin(di)), di.shape)
+    mm, mm_w = float(di[ki]), float(om[ki[0]] + sub[ki[1]] * (om[ki[0] + 1] - om[ki[0]]))
+    if d[-1] < mm:
+        mm, mm_w = float(d[-1]), float(om[-1])
+    out = _margins(w_pc, l_pc, at(k, t, om), at(k, t, ph), mm, mm_w, None)
     j = int(np.argmin(d))
-    out = _margins(w_pc, l_pc, at(k, t, om), at(k, t, ph), float(d[j]), float(om[j]), None)
-    return {**out, "method": "samples"}
+    return {**out, "modulus_margin_samples": float(d[j]), "method": "samples"}
 
 
 # ---------------------------------------------------------------------------- Nyquist

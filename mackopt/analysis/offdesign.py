@@ -285,7 +285,8 @@ def off_design_md(od: dict) -> list[str]:
         f"{ref} ({_g(od['reference_open'])}); amplification: the largest local H2 ratio "
         "with / without control at the same condition over the span (> 1: the controller "
         "amplifies the disturbance there); margins of L = -T_yu K on the data (GM factor, "
-        "PM deg, modulus margin = min |1 + L| on the grid) and their change from nominal.",
+        "PM deg, modulus margin = min |1 + L|, L interpolated between the samples) and their "
+        "change from nominal.",
         "",
         "| condition | controller | loop | table 2 (no control) | table 2 | amplification (at) "
         "| H2 ratio at end | GM | PM | modulus margin (change) |",
