@@ -52,7 +52,7 @@ def loop_samples(fev: Any) -> np.ndarray | None:
     return 1.0 / fev.S[:, 0, 0] - 1.0
 
 
-def data_margins(fev: Any, K: control.StateSpace) -> dict | None:
+def data_margins(fev: Any) -> dict | None:
     """Margins of ``L = -T_yu K`` on a feedback :class:`~mackopt.flow.evaluate.FlowEvaluation`'s
     grid (:func:`loop_samples`); None in feedforward (no loop) or for a MIMO loop."""
     L = loop_samples(fev)
@@ -77,9 +77,8 @@ def _span_values(fev: Any, span: Sequence[str]) -> tuple[np.ndarray, float, floa
 
 
 def _condition_doc(
-    fev: Any, K: control.StateSpace, span: Sequence[str], ref_nominal: float,
-    nominal_margins: dict | None,
-) -> dict:  # fmt: skip
+    fev: Any, span: Sequence[str], ref_nominal: float, nominal_margins: dict | None
+) -> dict:
     """One controller at one condition (module docstring)."""
     sel, _, _, last = _span_values(fev, span)
     nan = float("nan")
@@ -98,7 +97,7 @@ def _condition_doc(
         amplification_at=fev.names[j], h2_ratio_end=float(fev.h2_ratio[il]), end=last,
         n_factor_saving_end=float(fev.n_factor_saving[il]),
     )  # fmt: skip
-    m = data_margins(fev, K)
+    m = data_margins(fev)
     if m is not None and nominal_margins is not None:
         m["change_from_nominal"] = {
             key: (m[key] / nominal_margins[key] - 1.0)
@@ -137,7 +136,7 @@ def off_design_study(
     xs = [first.x[first.names.index(s)] for s in span]
     ref_name = span[int(np.argmin(xs))] if np.all(np.isfinite(xs)) else span[0]
     ref = float(first.h2_open[first.names.index(ref_name)])
-    nom_margins = {lab: data_margins(fev, controllers[lab]) for lab, fev in nominal.items()}
+    nom_margins = {lab: data_margins(fev) for lab, fev in nominal.items()}
     nom_sel = _span_values(first, span)[0]
     doc: dict[str, Any] = {
         "reference": ref_name,
@@ -146,8 +145,7 @@ def off_design_study(
         "nominal": {
             "open_table2": float(np.max(first.h2_open[nom_sel]) / ref),
             "controllers": {
-                lab: _condition_doc(fev, controllers[lab], span, ref, None)
-                for lab, fev in nominal.items()
+                lab: _condition_doc(fev, span, ref, None) for lab, fev in nominal.items()
             },
         },
         "conditions": [],
@@ -160,7 +158,7 @@ def off_design_study(
         for lab, K in controllers.items():
             ev_d, fev = frequency_data_evaluation(fm, K, sensors, rom_loop, span_sensors=span)
             evs[lab] = fev
-            row["controllers"][lab] = _condition_doc(fev, K, span, ref, nom_margins.get(lab))
+            row["controllers"][lab] = _condition_doc(fev, span, ref, nom_margins.get(lab))
             row["controllers"][lab]["reasons"] = ev_d["reasons"]
             row["case"], row["flow_profile"] = fm.blocks.case, fm.blocks.profile
         fev0 = next(iter(evs.values()))
