@@ -89,10 +89,16 @@ def initial_text(K: dict | None) -> str:
 #: below 1.4, so it stays feasible and the comparison fair
 KS10_MAX_FREQUENCY = 3.0
 
+#: the Fb6z variant that bounds |KS| at every frequency as well (the W_KS above lets it grow
+#: 20 dB per decade above omega_c, and Fb6z's margins are then set near omega ~ 1.2, where
+#: they change by up to 59 % off design): docs/paper-comparison.md, "margins"
+KS_ALL = 2.0
+
 
 def problem_text(
-    name: str, setup: str, zs: list[str], k: float, note: str = "", initial: dict | None = None
-) -> str:
+    name: str, setup: str, zs: list[str], k: float, note: str = "", initial: dict | None = None,
+    ks_all: float | None = None,
+) -> str:  # fmt: skip
     tag = ("Fb" if setup == "feedback" else "Ff") + name[2:4]
     h2 = "\n".join(f'[[requirement]]\nkind = "h2"\nchannel = "{z}"' for z in zs)
     ws = (
@@ -108,7 +114,7 @@ def problem_text(
         else ""
     )
     off = [t for t in OFF_DESIGN if (MODELS / f"mack45_responses_{t}.npz").exists()]
-    if len(zs) == 6 and off and name in ("fb6z", "ff6z"):
+    if len(zs) == 6 and off and name in ("fb6z", "ff6z", "fb6z_kshf"):
         noise += (
             "\n# Off design (the paper's figures 10 and 12): the full model at +-5 % free-stream\n"
             "# velocity / density, sensors and actuator at the same physical positions.\n"
@@ -123,6 +129,13 @@ def problem_text(
         f"[solver]\ncontroller_max_frequency = {KS10_MAX_FREQUENCY}\n"
         'max_frequency_form = "disk"\n\n'
         if initial is not None
+        else ""
+    )
+    ks_text = (
+        f"# |KS| <= {ks_all:g} at every frequency too (problems/make_mack45.py: KS_ALL)\n"
+        f'[[requirement]]\nname = "KS_all"\nkind = "hinf"\nchannel = "KS"\n'
+        f'role = "constraint"\nbound = {ks_all:g}\n\n'
+        if ks_all is not None
         else ""
     )
     zlist = ", ".join(zs)
@@ -161,7 +174,7 @@ role = "constraint"
 bound = 1.0
 left_weight = {{ num = [{OMEGA_C / k:.6g}], den = [1.0, {OMEGA_C:g}] }}
 
-{solver}[objective]
+{ks_text}{solver}[objective]
 combine = "max"
 
 [starts]
@@ -195,6 +208,15 @@ def main(argv: list[str] | None = None) -> None:
                         " with a 10x higher |1/W_KS| (appendix C)", K0)  # fmt: skip
     path.write_text(text)
     print(f"wrote {path} (kappa {10 * ks['feedback']:.4g})")
+    path = here / "mack45_fb6z_kshf.toml"
+    path.write_text(kshf_text(ks["feedback"]))
+    print(f"wrote {path} (|KS| <= {KS_ALL:g} at every frequency)")
+
+
+def kshf_text(k: float) -> str:
+    """The Fb6z variant with ``|KS| <= KS_ALL`` at every frequency."""
+    return problem_text("fb6z_kshf", "feedback", TABLE2["fb6z"][1], k,
+                        f" with |KS| <= {KS_ALL:g} at every frequency", ks_all=KS_ALL)  # fmt: skip
 
 
 if __name__ == "__main__":
