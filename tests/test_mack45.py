@@ -156,8 +156,8 @@ def test_off_design_data_are_the_nominal_sensors_at_other_conditions():
     convective delay w -> z6 in the nominal time unit by about tau0 (1/(1 + dU) - 1), tau0 =
     (x_z6 - x_w)/c ~ 1960 at c ~ 0.9 (measured: +128 for U - 5 %, -114 for U + 5 %, i.e.
     +6.5 % and -5.8 % of tau0, expected +5.3 % and -4.8 %), a density change hardly
-    (|change| < 1 % of tau0). The problem files Fb6z and Ff6z judge their designs on each
-    of them."""
+    (|change| < 1 % of tau0; measured +0.65 % for rho - 5 %, -0.72 % for rho + 5 %). The
+    problem files Fb6z and Ff6z judge their designs on each of them."""
     nom = load_responses(MODELS / "mack45_responses.npz")
     iw, iz = nom["inputs"].index("w"), nom["outputs"].index("z6")
     sx = dict(zip(nom["sensor_names"], nom["sensor_x"], strict=True))
