@@ -4,8 +4,9 @@ design beats the feedback one on the nominal flow, and loses to it when the free
 velocity changes by +-5 % (the controllers act out of phase once the convective delays
 change): the feedforward controller then amplifies the disturbance (its local H2 norm above
 the uncontrolled one at the same condition, by more than 20 %), while the feedback one keeps
-the Table 2 level below the uncontrolled flow's. The first two starts of each problem (the
-batch's best starts, 2 workers, about 1.5 min)."""
+the Table 2 level below the uncontrolled flow's; under +-5 % density both keep reducing it.
+The first two starts of each problem (the batch's best starts, 2 workers, about 1.5
+min)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ from mackopt.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 PROBLEMS, MODELS = ROOT / "problems", ROOT / "models"
-CONDITIONS = [t for t in ("U-5", "U+5") if (MODELS / f"mack45_responses_{t}.npz").exists()]
+CONDITIONS = [t for t in ("U-5", "U+5", "rho-5", "rho+5")
+              if (MODELS / f"mack45_responses_{t}.npz").exists()]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -33,16 +35,27 @@ def runs(tmp_path_factory):
     return out
 
 
+def _pairs(runs, prefix: str):
+    fb, ff = (runs[n]["robustness"]["off_design"] for n in ("fb6z", "ff6z"))
+    out = []
+    for cf, cb in zip(ff["conditions"], fb["conditions"], strict=True):
+        assert cf["name"] == cb["name"]
+        if cf["name"].startswith(prefix):
+            out.append((cf["name"], cf, cb))
+    return out
+
+
 def test_velocity_changes_break_the_feedforward_design(runs):
-    assert CONDITIONS == ["U-5", "U+5"], "the velocity off-design data are shipped"
+    assert CONDITIONS == ["U-5", "U+5", "rho-5", "rho+5"], "the off-design data are shipped"
     fb, ff = (runs[n]["robustness"]["off_design"] for n in ("fb6z", "ff6z"))
     assert runs["fb6z"]["verified"] and runs["ff6z"]["verified"]
     # nominal: both below the uncontrolled level, feedforward better (paper 0.73 vs 0.92)
     nom_fb, nom_ff = fb["nominal"]["controllers"]["K"], ff["nominal"]["controllers"]["K"]
     assert nom_ff["table2"] < nom_fb["table2"] < 1.05
     assert nom_ff["amplification"] < 1 and nom_fb["amplification"] < 1
-    for cf, cb in zip(ff["conditions"], fb["conditions"], strict=True):
-        assert cf["name"] == cb["name"] and cf["name"] in ("U-5%", "U+5%")
+    velocity = _pairs(runs, "U")
+    assert [n for n, _, _ in velocity] == ["U-5%", "U+5%"]
+    for _, cf, cb in velocity:
         ef, eb = cf["controllers"]["K"], cb["controllers"]["K"]
         assert ef["stable"] is True and eb["stable"] is True, cf["name"]
         # feedforward: amplifies, and ends above the uncontrolled flow at that condition
@@ -53,3 +66,18 @@ def test_velocity_changes_break_the_feedforward_design(runs):
         assert eb["table2"] < ef["table2"] and eb["amplification"] < ef["amplification"]
         # its loop keeps a margin (the modulus margin on the data)
         assert eb["margins"]["modulus_margin"] > 0.1
+
+
+def test_density_changes_keep_both_designs_useful(runs):
+    """+-5 % density (M and the delays unchanged, Re changed): both designs stay stable and
+    below the uncontrolled flow at the same condition (Table 2 level and the H2 ratio at
+    z6), and the feedforward design is no longer better than the feedback one (the paper:
+    "no longer necessarily the case in off-design situations")."""
+    density = _pairs(runs, "rho")
+    assert [n for n, _, _ in density] == ["rho-5%", "rho+5%"]
+    for name, cf, cb in density:
+        for c in (cf, cb):
+            e = c["controllers"]["K"]
+            assert e["stable"] is True, name
+            assert e["table2"] < c["open_table2"] and e["h2_ratio_end"] < 1, (name, e)
+        assert cb["controllers"]["K"]["table2"] <= cf["controllers"]["K"]["table2"], name
