@@ -62,25 +62,24 @@ def data_margins(fev: Any) -> dict | None:
     return {k: v for k, v in m.items() if not isinstance(v, np.ndarray)}
 
 
-def _span_values(fev: Any, span: Sequence[str]) -> tuple[np.ndarray, float, float, str]:
+def _span_values(fev: Any, span: Sequence[str]) -> tuple[np.ndarray, str]:
     """Mask of the outputs of ``fev`` inside the span of the sensors ``span`` (by position;
-    the sensors themselves when positions are unknown), the span's ends and its most
-    downstream sensor."""
+    the sensors themselves when positions are unknown) and the span's most downstream
+    sensor."""
     xs = np.array([fev.x[fev.names.index(s)] for s in span], dtype=float)
     if xs.size and np.all(np.isfinite(xs)):
         lo, hi = float(xs.min()), float(xs.max())
         tol = 1e-9 * max(1.0, abs(lo), abs(hi))
         sel = np.isfinite(fev.x) & (fev.x >= lo - tol) & (fev.x <= hi + tol)
-        return sel, lo, hi, span[int(np.argmax(xs))]
-    sel = np.isin(np.asarray(fev.names), list(span))
-    return sel, float("nan"), float("nan"), span[-1]
+        return sel, span[int(np.argmax(xs))]
+    return np.isin(np.asarray(fev.names), list(span)), span[-1]
 
 
 def _condition_doc(
     fev: Any, span: Sequence[str], ref_nominal: float, nominal_margins: dict | None
 ) -> dict:
     """One controller at one condition (module docstring)."""
-    sel, _, _, last = _span_values(fev, span)
+    sel, last = _span_values(fev, span)
     nan = float("nan")
     d: dict[str, Any] = {"stable": fev.stable, "verdict": fev.verdict()}
     if fev.stable is False or not sel.any():
@@ -154,13 +153,15 @@ def off_design_study(
     for name, spec in specs.items():
         fm = load_full_model(spec)
         evs: dict[str, Any] = {}
-        row: dict[str, Any] = {"name": name, "path": str(spec.path), "controllers": {}}
+        row: dict[str, Any] = {
+            "name": name, "path": str(spec.path), "case": fm.blocks.case,
+            "flow_profile": fm.blocks.profile, "controllers": {},
+        }  # fmt: skip
         for lab, K in controllers.items():
             ev_d, fev = frequency_data_evaluation(fm, K, sensors, rom_loop, span_sensors=span)
             evs[lab] = fev
             row["controllers"][lab] = _condition_doc(fev, span, ref, nom_margins.get(lab))
             row["controllers"][lab]["reasons"] = ev_d["reasons"]
-            row["case"], row["flow_profile"] = fm.blocks.case, fm.blocks.profile
         fev0 = next(iter(evs.values()))
         sel = _span_values(fev0, span)[0]
         row["open_table2"] = float(np.max(fev0.h2_open[sel]) / ref)
