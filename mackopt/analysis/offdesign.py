@@ -75,6 +75,12 @@ def _span_values(fev: Any, span: Sequence[str]) -> tuple[np.ndarray, str]:
     return np.isin(np.asarray(fev.names), list(span)), span[-1]
 
 
+def _open_level(fev: Any, span: Sequence[str], ref: float) -> float:
+    """The uncontrolled Table 2 level of an evaluation: max over the span of the local H2
+    norm without control, over ``ref``."""
+    return float(np.max(fev.h2_open[_span_values(fev, span)[0]]) / ref)
+
+
 def _condition_doc(
     fev: Any, span: Sequence[str], ref_nominal: float, nominal_margins: dict | None
 ) -> dict:
@@ -135,18 +141,12 @@ def off_design_study(
     xs = [first.x[first.names.index(s)] for s in span]
     ref_name = span[int(np.argmin(xs))] if np.all(np.isfinite(xs)) else span[0]
     ref = float(first.h2_open[first.names.index(ref_name)])
-    nom_margins = {lab: data_margins(fev) for lab, fev in nominal.items()}
-    nom_sel = _span_values(first, span)[0]
+    nom_docs = {lab: _condition_doc(fev, span, ref, None) for lab, fev in nominal.items()}
     doc: dict[str, Any] = {
         "reference": ref_name,
         "reference_open": ref,
         "span": span,
-        "nominal": {
-            "open_table2": float(np.max(first.h2_open[nom_sel]) / ref),
-            "controllers": {
-                lab: _condition_doc(fev, span, ref, None) for lab, fev in nominal.items()
-            },
-        },
+        "nominal": {"open_table2": _open_level(first, span, ref), "controllers": nom_docs},
         "conditions": [],
     }
     figs: dict[str, dict[str, Any]] = {"nominal": dict(nominal)}
@@ -160,11 +160,13 @@ def off_design_study(
         for lab, K in controllers.items():
             ev_d, fev = frequency_data_evaluation(fm, K, sensors, rom_loop, span_sensors=span)
             evs[lab] = fev
-            row["controllers"][lab] = _condition_doc(fev, span, ref, nom_margins.get(lab))
+            nom_m = nom_docs[lab]["margins"] if lab in nom_docs else None
+            if nom_m is None and lab in nominal:  # an unstable nominal loop has no doc margins
+                nom_m = data_margins(nominal[lab])
+            row["controllers"][lab] = _condition_doc(fev, span, ref, nom_m)
             row["controllers"][lab]["reasons"] = ev_d["reasons"]
         fev0 = next(iter(evs.values()))
-        sel = _span_values(fev0, span)[0]
-        row["open_table2"] = float(np.max(fev0.h2_open[sel]) / ref)
+        row["open_table2"] = _open_level(fev0, span, ref)
         row["open_ratio_to_nominal"] = float(
             fev0.h2_open[fev0.names.index(ref_name)] / ref
         )  # the condition's uncontrolled z1 over the nominal one
