@@ -7,18 +7,24 @@ linearized Navier-Stokes model (docs/paper-comparison.md):
 ROM sets (mack45_feedback.npz, mack45_feedforward.npz): `mackopt ident` of the run's
 DATA files (data-feedback.npz: y = y_fb; data-feedforward.npz: y = y_ff; z1..z6; bilinear
 Crank-Nicolson sequences, identified exactly with ERA + the Tustin inverse) with the options
-below (each ERA order the smallest reproducing its response within 5 %, at most 24; the dead
-time of an apparent T_zy~ at least where it has 0.25 % of its energy, i.e. the same 5 %;
-unstable ERA modes removed; W_y within 2 %); the command, the data's source (profile, mesh
-size, dt, samples, commit, the flow command) and the fit errors are in each set's
-provenance (``RomSet.provenance``).
+below (each ERA order the smallest reproducing its response within 2 %, at most 40, after
+the removal of unstable ERA modes; the dead time of an apparent T_zy~ at least where it has
+0.25 % of its energy, at most 5 % of its H2 norm; W_y within 2 %); the command, the data's
+source (profile, mesh size, dt, samples, commit, the flow command) and the fit errors are in
+each set's provenance (``RomSet.provenance``).
+
+Why 2 % and not 5 %: a ROM must predict the *closed-loop* residual, which is a fraction of
+the open-loop response (Fb6z leaves 40 % of z6's H2 norm), so its open-loop error is
+amplified in relative terms. With 5 % ROMs the Fb6z design's local H2 norm at z6 was 7 % lower
+on the ROM than on the full model (the residual at F = 0.1-0.2 missed); with 2 % ROMs the
+same controller is predicted within 1.4 % at every sensor (docs/paper-comparison.md).
 
 Frequency data (mack45_responses.npz, the ``responses.npz`` layout of `mackopt flow
 responses`): T(i omega) of w and u to y_ff, y_fb, z1..z6 and the 60 wall probes, from the
 same samples (pre-warped transform, :func:`mackopt.flow.impulse.frequency_responses`) on
 ``OMEGAS`` (270 frequencies in [0.004, 3]). It is the ``[full_model]`` of problems/mack45_*.toml.
 
-    python models/make_mack45.py DIR [--out models] [--target-error 0.05] [--max-order 24]
+    python models/make_mack45.py DIR [--out models] [--target-error 0.02] [--max-order 40]
 
 Off-design frequency data (the paper's +-5 % free-stream velocity or density, sensors and
 actuator at the same physical positions; the ``[[robustness.off_design]]`` of the
@@ -60,9 +66,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=here, help="where to write (default models/)")
     p.add_argument("--name", default="mack45", help="file name prefix (default mack45)")
     p.add_argument("--hsv-tol", type=float, default=2e-3, help="ERA HSV tolerance")
-    p.add_argument("--max-order", type=int, default=24, help="cap on each ERA order")
-    p.add_argument("--target-error", type=float, default=0.05,
+    p.add_argument("--max-order", type=int, default=40, help="cap on each ERA order")
+    p.add_argument("--target-error", type=float, default=0.02,
                    help="each ERA order: the smallest within this relative error")  # fmt: skip
+    p.add_argument("--energy-drop", type=float, default=2.5e-3,
+                   help="apparent responses: energy fraction the dead time may drop")  # fmt: skip
     p.add_argument("--wy-tol", type=float, default=0.02, help="W_y magnitude error")
     p.add_argument("--plots", action="store_true", help="data-vs-ROM PNGs in OUT/NAME_plots")
     p.add_argument("--off-design", metavar="TAG", default=None,
@@ -77,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         era=EraConfig(hsv_tol=a.hsv_tol, max_order=a.max_order, unstable="remove"),
         wy=WyConfig(tol=a.wy_tol),
         target_error=a.target_error,
-        apparent_energy_drop=a.target_error**2,  # the delay may cost the same H2 error
+        apparent_energy_drop=a.energy_drop,  # at most sqrt(0.25 %) = 5 % of H2 norm
     )
     command = "python models/make_mack45.py " + " ".join(sys.argv[1:] if argv is None else argv)
     summary: dict = {}

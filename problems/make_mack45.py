@@ -26,8 +26,9 @@ so |KS| <= kappa at low frequency, rising 20 dB per decade above omega_c. The ap
 variant multiplies kappa by 10 (a higher |1/W_KS|); its first start is the Fb6z design
 (``--ks10-initial results/mack45_fb6z/result.json``), feasible for the looser weight, so
 that the variant's optimum is at most Fb6z's objective, as the paper's appendix finds
-(random starts alone reached a worse local optimum: 0.3725 vs 0.3570), and its controller
-poles are bounded (``KS10_MAX_FREQUENCY``: without it the solves ran away to fast poles).
+(with the first, 5 % ROM sets random starts alone reached a worse local optimum: 0.3725
+vs 0.3570), and its controller poles are bounded (``KS10_MAX_FREQUENCY``: without it the
+solves ran away to fast poles).
 """
 
 from __future__ import annotations

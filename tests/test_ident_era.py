@@ -151,3 +151,25 @@ def test_order_for_error_is_the_smallest_order_meeting_the_target():
     assert below.error_after > 1e-3
     with pytest.raises(IdentError, match="no ERA order"):
         order_for_error(Y, dt, 1e-3, max_order=1)
+
+
+def test_order_for_error_target_holds_after_unstable_modes_are_removed():
+    """A small growing mode in the record: the order that fits it exactly is unstable, and
+    removing that mode brings the error back; with ``unstable="remove"`` the target is
+    checked on the model returned, so that order does not count as meeting it."""
+    dt, n = 1.0, 60
+    k = np.arange(n)
+    stable = 0.9**k * np.cos(0.5 * k)
+    growing = 0.05 * 1.01**k * np.cos(1.7 * k)
+    Y = (stable + growing)[None, None, :] / dt
+    kept = order_for_error(Y, dt, 1e-3, unstable="keep")
+    assert kept.error_after <= 1e-3
+    assert np.abs(np.linalg.eigvals(np.asarray(kept.sys.A))).max() > 1
+    # what removing the growing mode leaves: the stable part's fit, far above the target
+    removed_after = stabilize(kept, Y * dt, "remove").error_after
+    assert removed_after > 0.05
+    with pytest.raises(IdentError, match="no ERA order"):
+        order_for_error(Y, dt, 1e-3, unstable="remove")
+    ok = order_for_error(Y, dt, 1.5 * removed_after, unstable="remove")
+    assert ok.error_after <= 1.5 * removed_after
+    assert np.abs(np.linalg.eigvals(np.asarray(ok.sys.A))).max() < 1

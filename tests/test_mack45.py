@@ -38,10 +38,15 @@ def test_shipped_rom_sets_and_their_provenance(setup):
     assert "make_mack45.py" in prov["command"]
     ident = rs.meta["identification"]
     assert ident["sampling"] == "bilinear" and ident["d2c"] == "tustin"
-    # every ROM within the 5 % target but where the order cap (24) stopped it
-    for name, err in prov["fit_errors"].items():
+    # each ERA order is the smallest within the 2 % target (make_mack45.py) but where the
+    # order cap stopped it; the continuous strictly proper ROMs then stay within 3 % of their
+    # data (largest: the feedback Tzy/z1, whose apparent response starts with a jump 8
+    # samples after t = 0 that D = 0 drops: ERA 1.7 %, ROM 3.0 %)
+    assert ident["target_error"] == 0.02
+    for name, err in prov["era_errors"].items():
         order = rs.models[name].nstates
-        assert err <= 0.05 + 1e-9 or order == ident["max_order"], (name, err, order)
+        assert err <= 0.02 + 1e-9 or order == ident["max_order"], (name, err, order)
+    assert max(prov["fit_errors"].values()) < 0.03
     # the dead times removed from Tzu and Tzy are common to both (section 4.1)
     for s in rs.sensors:
         assert rs.delays[f"Tzu/{s}"] == rs.delays[f"Tzy/{s}"] >= 0
@@ -56,13 +61,13 @@ def test_full_model_data_match_the_rom_sets():
         assert pos[f"z{i}"] == pytest.approx(z, abs=1e-9)
     assert pos["y_ff"] == pytest.approx(801.2) and pos["y_fb"] == pytest.approx(885.7)
     assert sum(o.startswith("probe") for o in r["outputs"]) == 60
-    # the ROM of T_yu against the data it was identified from (its 5 % H2 fit)
+    # the ROM of T_yu against the data it was identified from (its 2 % H2 fit: 1.6 %)
     rs = RomSet.load(MODELS / "mack45_feedback.npz")
     om = r["omegas"]
     T = r["T"][:, r["outputs"].index("y_fb"), r["inputs"].index("u")]
     G = np.asarray(rs.Tyu(1j * om)).ravel()
     l2 = np.sqrt(np.trapezoid(np.abs(G - T) ** 2, om) / np.trapezoid(np.abs(T) ** 2, om))
-    assert l2 < 0.1
+    assert l2 < 0.03
 
 
 def test_problem_files_are_written_from_the_rom_sets():

@@ -51,7 +51,7 @@ def test_velocity_changes_break_the_feedforward_design(runs):
     assert runs["fb6z"]["verified"] and runs["ff6z"]["verified"]
     # nominal: both below the uncontrolled level, feedforward better (paper 0.73 vs 0.92)
     nom_fb, nom_ff = fb["nominal"]["controllers"]["K"], ff["nominal"]["controllers"]["K"]
-    assert nom_ff["table2"] < nom_fb["table2"] < 1.05
+    assert nom_ff["table2"] < nom_fb["table2"] < 1
     assert nom_ff["amplification"] < 1 and nom_fb["amplification"] < 1
     velocity = _pairs(runs, "U")
     assert [n for n, _, _ in velocity] == ["U-5%", "U+5%"]
@@ -81,3 +81,20 @@ def test_density_changes_keep_both_designs_useful(runs):
             assert e["stable"] is True, name
             assert e["table2"] < c["open_table2"] and e["h2_ratio_end"] < 1, (name, e)
         assert cb["controllers"]["K"]["table2"] <= cf["controllers"]["K"]["table2"], name
+
+
+def test_the_rom_sets_predict_the_full_model_closed_loop(runs):
+    """The ROM sets are accurate enough for the closed loop, not only the open loop: the
+    designs' local H2 norms at z1..z6 on the ROM match the full model's frequency data
+    within 3 % (the 2 % ERA target of make_mack45.py; with 5 % ROMs Fb6z's z6 was 7 % low,
+    docs/paper-comparison.md), and so does the Table 2 level, which for Fb6z is below the
+    uncontrolled level at z1 over the whole span (the paper: 0.92 and 0.73)."""
+    for name in ("fb6z", "ff6z"):
+        r = runs[name]
+        rom, full = r["rom"]["h2_closed"], r["full_model"]["evaluation"]["h2_closed"]
+        for z in rom:
+            assert rom[z] == pytest.approx(full[z], rel=0.03), (name, z, rom[z], full[z])
+        ev = r["full_model"]["evaluation"]
+        # over the design's sensors on both, then over the whole span z1..z6 (with probes)
+        assert r["table2_rom"]["closed"] == pytest.approx(ev["table2_used"]["closed"], rel=0.03)
+        assert ev["table2"]["closed"] < 1, (name, ev["table2"])

@@ -350,7 +350,10 @@ def _rom(
         res = None
         if cfg.target_error is not None and cfg.order == "auto":
             try:  # the smallest order within the target (capped by era.max_order)
-                res = order_for_error(y, dt, cfg.target_error, cfg.era, unstable="keep",
+                # the target holds after the unstable-mode action (not the Tustin
+                # negative-real removal below, which only applies to other d2c methods)
+                act = cfg.era.unstable if cfg.era.unstable in ("remove", "reflect") else "keep"
+                res = order_for_error(y, dt, cfg.target_error, cfg.era, unstable=act,
                                       form=form)  # fmt: skip
             except IdentError:  # not reached below the cap: the cap (or the HSV order)
                 res = None
@@ -463,6 +466,8 @@ def identify(data: IdentData, config: IdentConfig | None = None, command: str = 
             "command": command,
             "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "fit_errors": {k: _json_float(q.h2_error) for k, q in quality.items()},
+            # the criterion of the automatic order: the discrete ERA model's Markov error
+            "era_errors": {k: _json_float(e.error_after) for k, e in eras.items()},
             **({"data": data.source} if data.source is not None else {}),
         },
         "identification": {

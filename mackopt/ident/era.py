@@ -268,7 +268,9 @@ def order_for_error(
     """ERA model of the smallest order whose Markov parameters reproduce ``Y`` within the
     relative l2 error ``target`` (one SVD; the orders are tried upwards, up to the numerical
     rank or ``max_order``: the error need not fall monotonically, and the highest orders of
-    a nearly rank-deficient Hankel matrix can be ill-conditioned). Raises
+    a nearly rank-deficient Hankel matrix can be ill-conditioned). With ``unstable =
+    "remove"`` or ``"reflect"`` the target applies to the model after that step (the model
+    returned), so a removed unstable mode cannot take it back above the target. Raises
     :class:`IdentError` if no order up to there reaches it."""
     cfg = _config(config, overrides)
     prep = _prepare(Y, dt, cfg)
@@ -278,11 +280,17 @@ def order_for_error(
     for r in range(1, hi + 1):
         sysd = prep.realize(r)
         err = prep.error(sysd)
-        best = min(best, (err, r))
-        if err <= target:
-            res = EraResult(sysd, prep.s, r, prep.m, prep.n, prep.dt, error_before=err,
-                            error_after=err)  # fmt: skip
-            return stabilize(res, prep.h, cfg.unstable)
+        res = EraResult(sysd, prep.s, r, prep.m, prep.n, prep.dt, error_before=err,
+                        error_after=err)  # fmt: skip
+        if cfg.unstable in ("remove", "reflect"):
+            try:
+                res = stabilize(res, prep.h, cfg.unstable)
+            except IdentError:  # every mode unstable at this order
+                continue
+        best = min(best, (res.error_after, r))
+        if res.error_after <= target:
+            done = cfg.unstable in ("remove", "reflect")
+            return res if done else stabilize(res, prep.h, cfg.unstable)
     raise IdentError(
         f"no ERA order up to {hi} reaches the relative error {target:g} (best: order "
         f"{best[1]}, {best[0]:.3g})"
@@ -325,9 +333,9 @@ def stabilize(res: EraResult, h: np.ndarray, action: UnstableAction = "keep") ->
     if action not in ("keep", "error", "remove", "reflect"):
         raise IdentError(f"unstable must be keep, error, remove or reflect, got {action!r}")
     bad = _unstable_eigs(np.asarray(res.sys.A, dtype=float))
-    res.unstable = bad
-    if not bad:
+    if not bad:  # (``res.unstable`` keeps the modes an earlier call acted on)
         return res
+    res.unstable = bad
     if action == "keep":
         res.action = "kept"
         return res
