@@ -188,3 +188,30 @@ def test_off_design_data_are_the_nominal_sensors_at_other_conditions():
         assert sorted(pf.robustness.off_design) == sorted(
             f"{p.stem.split('_')[-1]}%" for p in OFF_DESIGN
         )
+
+
+def _phase_delay(omegas, T, omega: float) -> float:
+    """``-arg T(i omega) / omega`` with the phase unwrapped from omega -> 0 (time units)."""
+    ph = np.unwrap(np.angle(T))
+    return float(-np.interp(omega, omegas, ph) / omega)
+
+
+def test_off_design_actuator_to_sensor_delay_changes_like_the_papers():
+    """VALIDATION.md section 4: under +-5 % U_inf the delay of T_yu (actuator -> y_fb)
+    changes by 3.4 % / 3.9 % in the paper. Ours, as the phase delay of the full model's
+    T_yu at the centre of the control band (F = 0.27, band [0.225, 0.324]): +3.6 % for
+    U - 5 % and -2.9 % for U + 5 % (a purely convective delay would change by +5.3 % /
+    -4.8 %: part of it is the actuator's and sensor's extent); density +-5 %: < 1 %."""
+    tags = {p.stem.split("_")[-1] for p in OFF_DESIGN}
+    assert {"U-5", "U+5", "rho-5", "rho+5"} <= tags
+    nom = load_responses(MODELS / "mack45_responses.npz")
+    iy, iu = nom["outputs"].index("y_fb"), nom["inputs"].index("u")
+    tau0 = _phase_delay(nom["omegas"], nom["T"][:, iy, iu], 0.27)
+    assert 20 < tau0 < 60  # 18.5 delta0* from the actuator's centre to y_fb, c ~ 0.6
+    change = {}
+    for tag in tags:
+        r = load_responses(MODELS / f"mack45_responses_{tag}.npz")
+        change[tag] = _phase_delay(r["omegas"], r["T"][:, iy, iu], 0.27) / tau0 - 1
+    # the paper's size (3.4 / 3.9 %) within a percentage point, and the right sign
+    assert 0.024 < change["U-5"] < 0.049 and -0.049 < change["U+5"] < -0.024, change
+    assert abs(change["rho-5"]) < 0.01 and abs(change["rho+5"]) < 0.01, change
