@@ -30,6 +30,8 @@ import control
 import numpy as np
 import scipy.linalg as sla
 
+from mackopt._plot import subplots
+
 from ..synthesis.verify import stable_poles
 
 __all__ = [
@@ -384,9 +386,6 @@ def plot_nyquist(
     ``annotate``: also print the gain, phase, modulus and delay margins of
     :func:`loop_margins` in the plot. Uses matplotlib's Agg canvas directly (no pyplot
     state). Returns the path."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     L = loop_transfer(G, K)
     om = _default_omega(L) if omega is None else np.asarray(omega, dtype=float)
     Lw = _eval(L, om)
@@ -394,9 +393,7 @@ def plot_nyquist(
     margins = loop_margins(G, K)
     mm = margins["modulus_margin"]
 
-    fig = Figure(figsize=(6, 6))
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
+    fig, ax = subplots(figsize=(6, 6))
     t = np.linspace(0, 2 * np.pi, 400)
     ax.plot(np.cos(t), np.sin(t), color="0.6", lw=0.8, label="unit circle")
     if np.isfinite(mm):

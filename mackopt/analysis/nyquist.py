@@ -51,6 +51,8 @@ from pathlib import Path
 import control
 import numpy as np
 
+from mackopt._plot import subplots
+
 from ..synthesis.verify import _jsonable
 
 __all__ = [
@@ -361,13 +363,8 @@ def loop_caveats(
 def plot_nyquist(res: NyquistResult, path: str | Path, title: str = "") -> Path:
     """PNG of ``det(I - L(i omega))`` on the grid and its mirror image (omega < 0), with the
     origin marked and the verdict in the title."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     F = np.asarray(res.det)
-    fig, ax = plt.subplots(figsize=(5.5, 5))
+    fig, ax = subplots(figsize=(5.5, 5))
     ax.plot(F.real, F.imag, "-", lw=1.2, label="omega >= 0 (data)")
     ax.plot(F.real, -F.imag, "--", lw=0.8, label="omega < 0 (mirror)")
     ax.plot([0], [0], "r+", ms=12, mew=2, label="origin")
@@ -381,5 +378,4 @@ def plot_nyquist(res: NyquistResult, path: str | Path, title: str = "") -> Path:
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

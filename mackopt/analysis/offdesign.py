@@ -30,6 +30,8 @@ from typing import Any
 import control
 import numpy as np
 
+from mackopt._plot import subplots
+
 from ..synthesis.verify import _jsonable
 from .margins import sampled_margins
 
@@ -175,27 +177,17 @@ def off_design_study(
     return _jsonable(doc), figs
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def plot_off_design(
     figs: dict[str, dict[str, Any]], ref: float, path: str | Path, x_label: str = "x"
 ) -> Path:
     """PNG: one panel per off-design condition, the local H2 norm along x over ``ref`` (the
     nominal uncontrolled value at z1) without and with each controller, nominal (solid)
     and at the condition (dashed) — the paper's figure 12c,d. Returns ``path``."""
-    plt = _plt()
     path = Path(path)
     names = [n for n in figs if n != "nominal"]
     ncol = min(2, max(1, len(names)))
     nrow = max(1, -(-len(names) // ncol))
-    fig, axes = plt.subplots(nrow, ncol, figsize=(6.0 * ncol, 3.8 * nrow), squeeze=False)
+    fig, axes = subplots(nrow, ncol, figsize=(6.0 * ncol, 3.8 * nrow), squeeze=False)
     for ax, name in zip(axes.ravel(), names, strict=False):
         for tag, style in (("nominal", "-"), (name, "--")):
             evs = figs[tag]
@@ -224,7 +216,6 @@ def plot_off_design(
         ax.set_visible(False)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -241,9 +232,8 @@ def plot_off_design_nyquist(
             curves[name] = L
     if not curves:
         return None
-    plt = _plt()
     path = Path(path)
-    fig, ax = plt.subplots(figsize=(5.5, 5.0))
+    fig, ax = subplots(figsize=(5.5, 5.0))
     for i, (name, L) in enumerate(curves.items()):
         style = "-" if name == "nominal" else "--"
         ax.plot(L.real, L.imag, f"C{i}" + style, lw=1.1, label=name)
@@ -260,7 +250,6 @@ def plot_off_design_nyquist(
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 

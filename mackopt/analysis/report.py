@@ -42,6 +42,8 @@ from typing import Any
 import control
 import numpy as np
 
+from mackopt._plot import subplots
+
 from ..synthesis.multistart import controller_from_record, problem_fingerprint, write_json_atomic
 from ..synthesis.plant import LFTPlant, ss_matrices
 from ..synthesis.verify import (
@@ -731,13 +733,8 @@ def sensor_noise_study(
 
 # ---------------------------------------------------------------------------- figures
 def _figure(nrows: int = 1, ncols: int = 1, size=(7.0, 4.5)):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size)
-    FigureCanvasAgg(fig)
-    axes = [fig.add_subplot(nrows, ncols, i + 1) for i in range(nrows * ncols)]
-    return fig, axes
+    fig, axes = subplots(nrows, ncols, figsize=size, squeeze=False)
+    return fig, list(axes.ravel())
 
 
 def _omega(plant: LFTPlant, options: Any) -> np.ndarray:

@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from mackopt._plot import subplots
+
 __all__ = ["add_lst", "add_lst_map", "add_flow"]
 
 PROG = "mackopt"
@@ -646,16 +648,11 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
 
 
 def _plot_base(op, bf, ds, ds_sim, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     x, y = op.mesh.x, op.mesh.y
     pr = bf.primitives()
     ymax = min(float(y[-1]), 3.0 * float(ds_sim.max()))
     jy = int(np.searchsorted(y, ymax)) + 1
-    fig, ax = plt.subplots(3, 1, figsize=(9, 8), constrained_layout=True)
+    fig, ax = subplots(3, 1, figsize=(9, 8), constrained_layout=True)
     for a, key, lab in ((ax[0], "u", "u/U_inf"), (ax[1], "T", "T/T_inf")):
         c = a.contourf(x, y[:jy], np.real(pr[key][:, :jy]).T, levels=30, cmap="viridis")
         fig.colorbar(c, ax=a, label=lab)
@@ -667,7 +664,6 @@ def _plot_base(op, bf, ds, ds_sim, path: Path) -> None:
     ax[2].set_ylabel("delta* [delta0*]")
     ax[2].legend()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def _flow_resolvent(args, op, z, omegas, out: Path, log) -> dict:

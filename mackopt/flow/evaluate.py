@@ -60,6 +60,8 @@ import control
 import numpy as np
 from scipy.integrate import trapezoid
 
+from mackopt._plot import subplots
+
 from ..analysis.closedloop import ClosedLoopError, evaluate_frequency_response
 from ..analysis.nyquist import NyquistResult, count_rhp_poles, plot_nyquist
 from ..synthesis.verify import _jsonable
@@ -524,13 +526,6 @@ def evaluate_responses(
 
 
 # ---------------------------------------------------------------------------- output
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _plot_h2(ev: FlowEvaluation, path: Path) -> None:
@@ -552,7 +547,6 @@ def plot_h2_along_x(
     is left out and an undetermined one is marked in the legend. ``x_label``: the unit of
     the positions (``x`` [delta0*] for the flow; output index when positions are unknown).
     Returns ``path``."""
-    plt = _plt()
     path = Path(path)
     evs = list(evaluations.items())
     ev = evs[0][1]
@@ -560,7 +554,7 @@ def plot_h2_along_x(
     ref = ev.h2_open[ref_k]
     has_x = np.all(np.isfinite(ev.x))
     xs = ev.x if has_x else np.arange(len(ev.names), dtype=float)
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = subplots(figsize=(7, 4))
     for sel, style, lab in ((ev.is_probe, "-", "probes"), (~ev.is_probe, "o", "sensors")):
         if not sel.any():
             continue
@@ -586,19 +580,17 @@ def plot_h2_along_x(
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
 def _plot_map(ev: FlowEvaluation, path: Path) -> None:
-    plt = _plt()
     p = ev.is_probe
     xp = ev.x[p]
     o = np.argsort(xp)
     panels = [("without control", ev.T_open)]
     if ev.stable is not False:
         panels.append(("with control", ev.T_closed))
-    fig, axs = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4), squeeze=False)
+    fig, axs = subplots(1, len(panels), figsize=(6 * len(panels), 4), squeeze=False)
     mags = [np.sqrt(np.sum(np.abs(T[:, p]) ** 2, axis=2))[:, o] for _, T in panels]
     vmax = max(float(np.nanmax(m)) for m in mags)
     vmin = vmax * 1e-4
@@ -613,12 +605,10 @@ def _plot_map(ev: FlowEvaluation, path: Path) -> None:
         ax.set_title(f"|T_zw(x, F)| {lab}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def _plot_s_ks(ev: FlowEvaluation, path: Path) -> None:
-    plt = _plt()
-    fig, axs = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
+    fig, axs = subplots(2, 1, figsize=(6, 5), sharex=True)
     for ax, M, lab in ((axs[0], ev.S, "|S|"), (axs[1], ev.KS, "|KS|")):
         sv = np.linalg.svd(M, compute_uv=False)[:, 0]
         ax.semilogy(ev.omegas, sv, "C0-")
@@ -628,12 +618,10 @@ def _plot_s_ks(ev: FlowEvaluation, path: Path) -> None:
     axs[0].set_title(f"{ev.setup} (y = {ev.y}): {ev.verdict()}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def _plot_psd(ev: FlowEvaluation, path: Path) -> None:
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = subplots(figsize=(6, 4))
     ax.semilogy(ev.omegas, ev.psd["y_open"], "k--", label=f"{ev.y} without control")
     if ev.stable is not False:
         ax.semilogy(ev.omegas, ev.psd["y"], "C0-", label=f"{ev.y} (measured) with control")
@@ -645,7 +633,6 @@ def _plot_psd(ev: FlowEvaluation, path: Path) -> None:
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def write_evaluation(ev: FlowEvaluation, out: str | Path, extra: dict | None = None) -> dict:

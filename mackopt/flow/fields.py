@@ -44,6 +44,8 @@ from typing import Any
 
 import numpy as np
 
+from mackopt._plot import subplots
+
 from .evaluate import (
     FlowBlocks,
     FlowEvaluation,
@@ -386,13 +388,6 @@ def evaluate_fields_file(
 
 
 # ---------------------------------------------------------------------------- output
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _actuator_line(ax, fe: FieldEvaluation) -> None:
@@ -404,10 +399,9 @@ def plot_rms_max_y(fe: FieldEvaluation, path: str | Path, variables=("u", "T")) 
     """PNG of ``max_y`` of the r.m.s. of each of ``variables`` along x: without control,
     with control (nominal sensors: from ``w`` only) and, with sensor noise, with control and
     noise (the paper's figures 11(c), 13(c)). Returns ``path``."""
-    plt = _plt()
     path = Path(path)
     vs = [v for v in variables if v in fe.variables]
-    fig, axs = plt.subplots(len(vs), 1, figsize=(7, 2.8 * len(vs) + 0.4), squeeze=False,
+    fig, axs = subplots(len(vs), 1, figsize=(7, 2.8 * len(vs) + 0.4), squeeze=False,
                             sharex=True)  # fmt: skip
     for ax, v in zip(axs[:, 0], vs, strict=True):
         ax.semilogy(fe.x, fe.max_y(v, "open")[0], "k-", lw=1.3, label="without control")
@@ -429,14 +423,12 @@ def plot_rms_max_y(fe: FieldEvaluation, path: str | Path, variables=("u", "T")) 
     axs[0, 0].set_title(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
 def plot_rms_map(fe: FieldEvaluation, path: str | Path, var: str = "u") -> Path:
     """PNG of the r.m.s. field of ``var`` over (x, y), log10, without and with control
     (total, with the sensor noise), one colour scale. Returns ``path``."""
-    plt = _plt()
     path = Path(path)
     panels = [("without control", fe.rms(var, "open"))]
     if fe.stable is not False:
@@ -445,7 +437,7 @@ def plot_rms_map(fe: FieldEvaluation, path: str | Path, var: str = "u") -> Path:
     vmax = max(float(np.nanmax(m)) for _, m in panels)
     vmax = vmax if vmax > 0 else 1.0
     vmin = vmax * 1e-4
-    fig, axs = plt.subplots(len(panels), 1, figsize=(8, 2.6 * len(panels) + 0.3),
+    fig, axs = subplots(len(panels), 1, figsize=(8, 2.6 * len(panels) + 0.3),
                             squeeze=False)  # fmt: skip
     for ax, (lab, m) in zip(axs[:, 0], panels, strict=True):
         c = ax.pcolormesh(fe.x, fe.y, np.log10(np.maximum(m, vmin)).T, shading="auto",
@@ -457,7 +449,6 @@ def plot_rms_map(fe: FieldEvaluation, path: str | Path, var: str = "u") -> Path:
     axs[-1, 0].set_xlabel("x [delta0*]")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mackopt._plot import subplots
+
 from .baseflow import BaseFlowConfig, SimilarityBaseFlow
 from .gas import PAPER_DELTA0, FlowError, FreeStream, Scales, paper_freestream
 from .lst import STOKES, LSTConfig, LSTSolver, Mode, viscosity_convention
@@ -757,13 +759,8 @@ def _cross(F, s, i):
 
 def plot_stability_diagram(gm: GrowthMap, path: str | Path) -> None:
     """Figure 2(a): growth rate -alpha_i [1/delta0*] over (x, F), alpha_i = 0 in red."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     sig = gm.sigma
-    fig, ax = plt.subplots(figsize=(7.0, 4.2))
+    fig, ax = subplots(figsize=(7.0, 4.2))
     vmax = np.nanmax(sig) if np.isfinite(np.nanmax(sig)) else 1.0
     levels = np.linspace(0.0, vmax, 11) if vmax > 0 else 10
     cs = ax.contourf(gm.x, gm.F, np.where(sig > 0, sig, np.nan), levels=levels, cmap="viridis")
@@ -775,18 +772,12 @@ def plot_stability_diagram(gm: GrowthMap, path: str | Path) -> None:
     ax.set_title(f"LLST stability diagram ({gm.meta.get('case', '')})")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
-    plt.close(fig)
 
 
 def plot_n_factors(gm: GrowthMap, path: str | Path, every: int = 2) -> None:
     """Figure 2(b): N-factor curves N(F, x) (black) and their envelope max_F N (red)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     N = gm.n_factor()
-    fig, ax = plt.subplots(figsize=(7.0, 4.2))
+    fig, ax = subplots(figsize=(7.0, 4.2))
     for i in range(0, N.shape[0], every):
         if np.any(N[i] > 0):
             ax.plot(gm.x, np.where(N[i] > 0, N[i], np.nan), "k-", lw=0.7)
@@ -797,4 +788,3 @@ def plot_n_factors(gm: GrowthMap, path: str | Path, every: int = 2) -> None:
     ax.set_title("N-factors")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
-    plt.close(fig)

@@ -31,6 +31,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
+from mackopt._plot import subplots
+
 from .gas import FlowError
 from .ns2d import NSOperator
 from .steady import lu_factor
@@ -242,14 +244,9 @@ def resolvent_gains(
 def plot_gain_curve(omegas, gains, path: str | Path, title: str = "optimal resolvent gain") -> Path:
     """PNG of the energy gain ``sigma_1^2`` (log scale) against F = omega; ``gains``: the
     sigma_1 values (or an array (len(omegas), k) of several branches)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     g = np.asarray(gains, dtype=float)
     g = g.reshape(len(np.atleast_1d(omegas)), -1)
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = subplots(figsize=(6, 4))
     for j in range(g.shape[1]):
         ax.semilogy(omegas, g[:, j] ** 2, "o-", ms=3, label=f"sigma_{j + 1}^2")
     ax.set_xlabel("F = omega delta0*/U_inf")
@@ -260,5 +257,4 @@ def plot_gain_curve(omegas, gains, path: str | Path, title: str = "optimal resol
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path

@@ -25,6 +25,8 @@ import numpy as np
 import scipy.fft as sfft
 import scipy.linalg as sla
 
+from mackopt._plot import subplots
+
 __all__ = ["ModelQuality", "assess", "impulse_samples", "plot_model", "plot_wy"]
 
 
@@ -138,15 +140,6 @@ def assess(
     )
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def plot_model(
     name: str,
     y_full: Any,
@@ -159,12 +152,11 @@ def plot_model(
 ) -> Path:
     """PNG like the paper's figure 6: the impulse response (line) and the ROM (circles) on the
     original time axis, the removed dead time as a dashed line; right: ``|G|`` vs data."""
-    plt = _pyplot()
     y_full = np.asarray(y_full, dtype=float)
     N = y_full.size
     t = np.arange(N) * dt
     g = _rom_samples(sysc, N - delay_samples, dt, sampling)
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 3.6))
+    fig, (ax1, ax2) = subplots(1, 2, figsize=(11, 3.6))
     ax1.plot(t, y_full, "b-", lw=1.2, label="data")
     step = max(1, (N - delay_samples) // 120)
     tr = t[delay_samples:][::step]
@@ -192,14 +184,12 @@ def plot_model(
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
 def plot_wy(fit: Any, path: str | Path) -> Path:
     """PNG of ``|W_y|``: data (line) and fitted ROM (circles), like the paper's figure 6(d)."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig, ax = subplots(figsize=(6, 3.6))
     om, mag = fit.omega, fit.magnitude
     keep = om > 0
     ax.semilogy(om[keep], mag[keep], "b-", lw=1.2, label="sqrt(PSD_y)")
@@ -212,5 +202,4 @@ def plot_wy(fit: Any, path: str | Path) -> Path:
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
