@@ -1,16 +1,24 @@
 """Linearized-NS foundation benchmark (issue 5, first increment): wall time and peak memory
 of the discrete base flow (Newton) and of one sparse LU per column ordering, for the mesh
 profiles, each measurement in its own process (peak RSS of that process); ``resolvent``
-(optimal gain at F = 0.237 on the paper's sub-domain, at the base flow) and ``impulse``
-(Crank-Nicolson impulse responses of B_w and B_u to the paper's sensors, ``--steps`` steps of
-h = 0.25 at the base flow: the per-step cost; a decayed record needs ~10^4 steps).
+(optimal gain at F = 0.237 on the paper's sub-domain, at the base flow), ``frequency`` (one
+frequency of a sweep at the base flow: complex LU of ``i omega I - A`` and the solves of B_w
+and B_u to the paper's sensors; with the 200-frequency sweep's time extrapolated from it:
+``200 t / jobs``, ``jobs`` = the workers that fit the available memory and the cores) and
+``impulse`` (Crank-Nicolson impulse responses of B_w and B_u to the paper's sensors,
+``--steps`` steps of h = 0.25 at the base flow: the per-step cost; a decayed record needs
+~10^4 steps).
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python benchmarks/flow.py \
-        [--profiles coarse,default] [--max-gib 8] [--tasks resolvent,impulse]
+        [--profiles coarse,default] [--max-gib 8] [--tasks frequency,impulse] [--base DIR]
 
-A task whose predicted LU storage exceeds ``--max-gib`` is skipped with the prediction
-(banded fill measured on the coarse profile: about 18 (ny+1) entries per unknown with the
-NATURAL ordering). Prints one line per task and writes benchmarks/results/flow.json.
+``--base DIR``: the base-flow-dependent tasks read ``DIR/base.npz`` (``mackopt flow base``,
+same profile) instead of running Newton first (the ``base`` task always runs it). The LU back
+end is the solver's (:func:`mackopt.flow.linsolve.lu_factor`: PARDISO when installed, which
+orders by METIS, so the SuperLU orderings are then not repeated; else SuperLU). With
+SuperLU, a task whose predicted LU storage exceeds ``--max-gib`` is skipped with the
+prediction (banded fill measured on the coarse profile: about 18 (ny+1) entries per unknown
+with the NATURAL ordering). Prints one line per task and writes benchmarks/results/flow.json.
 """
 
 from __future__ import annotations
@@ -27,10 +35,25 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
 ORDERS = ("NATURAL", "COLAMD", "MMD_AT_PLUS_A")
-TASKS = ("jacobian", "base", "lu-real", "lu-complex", "resolvent", "impulse")
+TASKS = ("jacobian", "base", "lu-real", "lu-complex", "resolvent", "frequency", "impulse")
+SWEEP = 200  # frequencies of the extrapolated sweep
 
 
-def _child(task: str, profile: str, ordering: str, steps: int = 200) -> dict:
+def _base_state(op, profile: str, ordering: str, base: str):
+    """The base flow: ``base/base.npz`` when given (checked), else Newton."""
+    import numpy as np
+
+    from mackopt.flow.steady import NewtonConfig, solve_base_flow
+
+    if not base:
+        return solve_base_flow(op, NewtonConfig(reuse_ratio=0.3, ordering=ordering)).z
+    with np.load(Path(base) / "base.npz") as d:
+        if str(d["profile"]) != profile or d["z"].shape != (op.n,):
+            raise SystemExit(f"{base}/base.npz is not a base flow of the {profile} profile")
+        return np.array(d["z"])
+
+
+def _child(task: str, profile: str, ordering: str, steps: int = 200, base: str = "") -> dict:
     import resource
 
     import numpy as np
@@ -54,7 +77,7 @@ def _child(task: str, profile: str, ordering: str, steps: int = 200) -> dict:
         out["history"] = [
             (s.iteration, s.res_max, s.t_jacobian, s.t_lu, s.lu_nnz) for s in bf.history
         ]
-    elif task in ("resolvent", "impulse"):
+    elif task in ("resolvent", "frequency", "impulse"):
         from mackopt.flow.forcing import (
             PAPER_BU,
             PAPER_BW,
@@ -62,19 +85,37 @@ def _child(task: str, profile: str, ordering: str, steps: int = 200) -> dict:
             forcing_vector,
             wall_pressure_sensors,
         )
+        from mackopt.flow.linsolve import available_memory
         from mackopt.flow.resolvent import chu_norm, resolvent_gain
+        from mackopt.flow.responses import frequency_response
         from mackopt.flow.timestep import impulse_responses
 
-        bf = solve_base_flow(op, NewtonConfig(reuse_ratio=0.3, ordering=ordering))
-        A = op.jacobian(bf.z)
+        zb = _base_state(op, profile, ordering, base)
+        t = time.perf_counter()
+        A = op.jacobian(zb)
+        out["t_jacobian"] = time.perf_counter() - t
         if task == "resolvent":
             t = time.perf_counter()
-            r = resolvent_gain(A, chu_norm(op, bf.Q), 0.237, k=1, ordering=ordering)
+            r = resolvent_gain(A, chu_norm(op, op.full_state(zb)), 0.237, k=1, ordering=ordering)
             out.update(t_resolvent=time.perf_counter() - t, t_lu=r.t_lu, t_arpack=r.t_arpack,
                        n_apply=r.n_apply, gain=float(r.gains[0]))  # fmt: skip
+        elif task == "frequency":
+            B = np.stack([forcing_vector(op, PAPER_BW), forcing_vector(op, PAPER_BU)], axis=1)
+            _, C = wall_pressure_sensors(op, zb, PAPER_SENSORS)
+            mem0 = available_memory()
+            t = time.perf_counter()
+            T = frequency_response(A, B, C, np.array([0.237]), ordering=ordering)
+            t_f = time.perf_counter() - t
+            rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+            jobs = int(max(1, min(os.cpu_count() or 1, mem0 // max(rss, 1e-9))))
+            out.update(t_frequency=t_f, outputs=int(T.shape[1]), inputs=int(T.shape[2]),
+                       sweep_frequencies=SWEEP, sweep_jobs=jobs,
+                       sweep_estimate_s=SWEEP * t_f / jobs,
+                       sweep_note="extrapolated: 200 x t_frequency / jobs (jobs that fit "
+                       "the available memory at this peak RSS, and the cores)")  # fmt: skip
         else:
             B = np.stack([forcing_vector(op, PAPER_BW), forcing_vector(op, PAPER_BU)], axis=1)
-            _, C = wall_pressure_sensors(op, bf.z, PAPER_SENSORS)
+            _, C = wall_pressure_sensors(op, zb, PAPER_SENSORS)
             res = impulse_responses(A, B, C, 0.25, steps + 1, ordering=ordering, log_every=0)
             out.update(t_lu=res.t_lu, t_steps=res.t_steps, steps=steps,
                        t_per_step=res.t_steps / steps)  # fmt: skip
@@ -105,12 +146,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=float, default=300.0, help="per task [s]")
     ap.add_argument("--tasks", default=",".join(TASKS[:4]), help=f"subset of {TASKS}")
     ap.add_argument("--steps", type=int, default=200, help="CN steps of the impulse task")
+    ap.add_argument("--base", default="", metavar="DIR", help="read DIR/base.npz (no Newton)")
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
-        print(json.dumps(_child(*a.child, steps=a.steps)))
+        print(json.dumps(_child(*a.child, steps=a.steps, base=a.base)))
         return 0
+    from mackopt.flow.linsolve import pardiso_available
     from mackopt.flow.mesh import mesh_profile
+
+    pardiso = pardiso_available() and os.environ.get("MACKOPT_LU", "auto") != "splu"
+    orders = ("NATURAL",) if pardiso else ORDERS
 
     if os.getloadavg()[0] > 0.5:
         print(f"warning: load average {os.getloadavg()[0]:.2f}: timings inflated", flush=True)
@@ -122,17 +168,18 @@ def main(argv: list[str] | None = None) -> int:
         pred = 18.0 * ny * n * 12 / 2**30  # real factor entries x (8 B value + 4 B index)
         wanted = a.tasks.split(",")
         tasks = [(t, "NATURAL") for t in ("jacobian", "base") if t in wanted]
-        tasks += [(t, o) for t in ("lu-real", "lu-complex") if t in wanted for o in ORDERS]
-        tasks += [(t, "NATURAL") for t in ("resolvent", "impulse") if t in wanted]
+        tasks += [(t, o) for t in ("lu-real", "lu-complex") if t in wanted for o in orders]
+        tasks += [(t, "NATURAL") for t in ("resolvent", "frequency", "impulse") if t in wanted]
         for task, order in tasks:
-            cplx = task in ("lu-complex", "resolvent")
-            big = task != "jacobian" and pred * (2 if cplx else 1) > a.max_gib
+            cplx = task in ("lu-complex", "resolvent", "frequency")
+            big = (not pardiso and task != "jacobian"
+                   and pred * (2 if cplx else 1) > a.max_gib)  # fmt: skip
             if big:
                 why = f"predicted LU storage {pred:.1f} GiB (real) > {a.max_gib}"
                 rec = {"task": task, "profile": prof, "ordering": order, "n": n, "skipped": why}
             else:
-                cmd = [sys.executable, __file__, "--steps", str(a.steps), "--child", task, prof,
-                       order]  # fmt: skip
+                cmd = [sys.executable, __file__, "--steps", str(a.steps), "--base", a.base,
+                       "--child", task, prof, order]  # fmt: skip
                 try:
                     p = subprocess.run(cmd, capture_output=True, text=True, timeout=a.timeout)
                     if p.returncode == 0:
@@ -143,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
                 except subprocess.TimeoutExpired:
                     rec = {"task": task, "profile": prof, "ordering": order, "n": n,
                            "skipped": f"timeout {a.timeout:.0f} s"}  # fmt: skip
+            rec["lu_backend"] = "PARDISO (METIS)" if pardiso else f"SuperLU {order}"
             results.append(rec)
             print(json.dumps({k: v for k, v in rec.items() if k != "history"}), flush=True)
             if "history" in rec:
