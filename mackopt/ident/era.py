@@ -277,20 +277,20 @@ def order_for_error(
     rank = int(np.count_nonzero(prep.s > 1e-13 * prep.s[0]))
     hi = min(rank, cfg.max_order or rank)
     best = (np.inf, 0)
+    fixes = cfg.unstable in ("remove", "reflect")  # the model changes before the check
     for r in range(1, hi + 1):
         sysd = prep.realize(r)
         err = prep.error(sysd)
         res = EraResult(sysd, prep.s, r, prep.m, prep.n, prep.dt, error_before=err,
                         error_after=err)  # fmt: skip
-        if cfg.unstable in ("remove", "reflect"):
+        if fixes:
             try:
                 res = stabilize(res, prep.h, cfg.unstable)
             except IdentError:  # every mode unstable at this order
                 continue
         best = min(best, (res.error_after, r))
         if res.error_after <= target:
-            done = cfg.unstable in ("remove", "reflect")
-            return res if done else stabilize(res, prep.h, cfg.unstable)
+            return res if fixes else stabilize(res, prep.h, cfg.unstable)
     raise IdentError(
         f"no ERA order up to {hi} reaches the relative error {target:g} (best: order "
         f"{best[1]}, {best[0]:.3g})"
