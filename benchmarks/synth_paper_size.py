@@ -214,8 +214,24 @@ def batch_run(problem: SynthesisProblem, n: int, seed: int, jobs: int, verbose: 
     ]
     errors = [r for r in recs if r.get("status") == "error"]
     times = [r["time_s"] for r in conv if isinstance(r.get("time_s"), (int, float))]
+    runaway = [r for r in recs if _ran_away(r)]
     return {
         "starts": n,
+        "runaway": len(runaway),
+        "runaway_solve_time_s": float(sum(r.get("time_s") or 0.0 for r in runaway)),
+        "records": [
+            {
+                "start": r.get("start"),
+                "status": r.get("status"),
+                "ipopt_status": r.get("ipopt_status"),
+                "verified": r.get("verified"),
+                "objective": r.get("objective"),
+                "iterations": r.get("iterations"),
+                "time_s": r.get("time_s"),
+                "runaway": _ran_away(r),
+            }
+            for r in recs
+        ],
         "jobs": jobs,
         "wall_time_s": float(res.wall_time_s),
         "verified": int(res.n_verified),
@@ -227,6 +243,11 @@ def batch_run(problem: SynthesisProblem, n: int, seed: int, jobs: int, verbose: 
         "median_time_converged_s": statistics.median(times) if times else None,
         "solve_time_s": res.summary.get("solve_time_s"),
     }
+
+
+def _ran_away(rec: dict) -> bool:
+    """The start's record carries the run-away-pole diagnosis (SynthesisSolver._runaway)."""
+    return any("controller pole magnitude" in str(n) for n in rec.get("notes") or [])
 
 
 # ---------------------------------------------------------------------------- capped runs
@@ -560,6 +581,13 @@ def report(res: dict) -> str:
             f">= {100 * TARGET_FRACTION:.0f} % converged and verified",
             _ok(b["fraction_converged_verified"] >= TARGET_FRACTION),
         )
+        if "runaway" in b:
+            row(
+                "  of which: run-away controller pole",
+                f"{b['runaway']}/{b['starts']} ({b['runaway_solve_time_s']:.0f} s of "
+                f"{b['solve_time_s']:.0f} s solve time)",
+                "no attained optimum",
+            )
         bo = b["best_objective"]
         row("  best objective, batch", "-" if bo is None else f"{bo:.6g}")
     else:

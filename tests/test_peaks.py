@@ -87,7 +87,7 @@ def test_tracked_slot_is_the_exact_squared_gain_and_stationary_at_a_peak():
     theta = solver.initial_point(0, seed=1)
     K = solver.controller(theta)
     cl = weighted_channel_plant(prob.plant, tr.req).closed_loop(K)
-    fn = solver._track_function(ModalResponse(weighted_channel_plant(prob.plant, tr.req)))
+    fn = solver._track_function(ModalResponse(weighted_channel_plant(prob.plant, tr.req)))[0]
     # value: (level - |G|^2)/norm against python-control's response
     for w in (0.3, 1.1, 2.5):
         lev, nb = 2.0, 2.0

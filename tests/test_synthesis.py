@@ -403,7 +403,40 @@ def test_divergence_watch_stops_after_patience_iterations():
         args[2] = np.array(g, float)
         rets.append(int(np.array(cb.eval(args)[0])))
     assert rets == [0, 0, 0, 1, 0, 0, 0, 1]
-    assert cb.stopped
+    assert cb.stopped and cb.reason == "Diverged_Infeasibility"
+
+
+def test_divergence_watch_stops_on_exploding_multipliers():
+    from mackopt.synthesis.nlp import _Divergence
+
+    cb = _Divergence("w2", 2, 3, 1, lam_limit=1e7, lam_patience=3)
+    cb.reset(np.zeros(3), np.zeros(3))
+    args = [np.zeros(2), 0.0, np.zeros(3), np.zeros(2), None, np.zeros(1)]
+    rets = []
+    for lam in (1.0, 1e8, -1e9, 1e3, 1e8, 1e9, -1e10):
+        args[4] = np.array([0.0, lam, 0.0])
+        rets.append(int(np.array(cb.eval(args)[0])))
+    assert rets == [0, 0, 0, 0, 0, 0, 1]
+    assert cb.reason == "Diverged_Multipliers"
+    cb.reset(np.zeros(3), np.zeros(3))
+    assert not cb.stopped and cb.reason is None
+
+
+def test_divergence_watch_runaway_stop_waits_for_a_feasible_iterate():
+    """``runaway_stop``: after ``runaway_patience`` run-away iterates the solve stops at the
+    first one whose constraint violation is below ``runaway_feas``."""
+    from mackopt.synthesis.nlp import _Divergence
+
+    cb = _Divergence(
+        "w3", 1, 1, 1, runaway=lambda x: x[0] > 10, runaway_patience=2, runaway_feas=1e-3
+    )
+    cb.reset(np.zeros(1), np.zeros(1))
+    rets = []
+    for xv, gv in ((20, 0.0), (1, 0.0), (20, 0.0), (20, 0.5), (20, 0.5), (20, 1e-4)):
+        args = [np.array([xv], float), 0.0, np.array([gv]), np.zeros(1), np.zeros(1), None]
+        rets.append(int(np.array(cb.eval(args)[0])))
+    assert rets == [0, 0, 0, 0, 0, 1]
+    assert cb.reason == "Stopped_Runaway_Pole"
 
 
 def test_runaway_controller_pole_is_diagnosed():

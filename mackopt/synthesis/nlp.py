@@ -233,6 +233,107 @@ def _level(x: ca.MX, p: ca.MX, lev_x, lev_p, bound, rtol: float) -> tuple[ca.MX,
     return lev_c, lev_c
 
 
+def _local_derivatives(name: str, ins: list, z: list, outs: list) -> dict:
+    """Derivatives of a slot function (SX) in its local unknowns z, as mapped-ready functions
+    of the nonzeros: ``"hess"``: (f(ins, multipliers) -> upper triangle of the Hessian of
+    sum(multipliers' outs), its rows, its columns); ``"jac"``: (f(ins) -> Jacobian of
+    vertcat(outs), its rows, its columns)."""
+    lams = [ca.SX.sym(f"lam{i}", o.numel()) for i, o in enumerate(outs)]
+    zz = ca.vertcat(*z)
+    L = sum(
+        (ca.dot(lm, ca.vec(o)) for lm, o in zip(lams, outs, strict=True) if o.numel()), ca.SX(0)
+    )
+    H = ca.triu(ca.hessian(L, zz)[0])
+    J = ca.jacobian(ca.vertcat(*[ca.vec(o) for o in outs]), zz)
+    out = {}
+    for key, M, args in (("hess", H, ins + lams), ("jac", J, ins)):
+        rows, cols = (np.asarray(v, np.int64) for v in M.sparsity().get_triplet())
+        nz = ca.reshape(M.nz[:], M.nnz(), 1)  # a column also for a one-row Jacobian
+        out[key] = (ca.Function(f"{name}_{key}", args, [nz]), rows, cols)
+    return out
+
+
+def _scatter(
+    vals: ca.MX, rows: np.ndarray, cols: np.ndarray, src: np.ndarray, shape: tuple[int, int]
+) -> ca.MX:
+    """Sparse MX matrix of ``shape`` with ``vals[src[e]]`` added at (rows[e], cols[e])
+    (duplicates summed by a constant sparse matrix)."""
+    if src.size == 0:
+        return ca.MX(*shape)
+    keys, inv = np.unique(cols.astype(np.int64) * shape[0] + rows, return_inverse=True)
+    S = sp.csc_matrix((np.ones(src.size), (inv, src)), shape=(keys.size, vals.numel()))
+    sparsity = ca.Sparsity.triplet(
+        shape[0], shape[1], (keys % shape[0]).tolist(), (keys // shape[0]).tolist()
+    )
+    return ca.MX(sparsity, ca.mtimes(ca.DM(S), vals))
+
+
+def _scaled(v: ca.MX, fac: list, N: int) -> ca.MX:
+    """``v`` (nonzeros of N slots, slot after slot) times per-nonzero factors ``fac``."""
+    if all(isinstance(f, (int, float)) and f == 1 for f in fac):
+        return v
+    col = ca.vertcat(*[ca.MX(float(f)) if isinstance(f, (int, float)) else f for f in fac])
+    return v * ca.repmat(col, N, 1)
+
+
+def _slot_hessian(
+    hz: ca.MX,
+    hz_rows: np.ndarray,
+    hz_cols: np.ndarray,
+    xindex: np.ndarray,
+    factors: list,
+    pos: np.ndarray,
+    nxs: int,
+) -> ca.MX:
+    """Upper triangle of the Hessian (in the NLP's unknowns) of a mapped slot function.
+
+    ``hz`` (nnz x N): the nonzeros of the upper triangle of each slot's Lagrangian Hessian in
+    its local coordinates z (pattern ``hz_rows``, ``hz_cols``); ``xindex`` (nz x N): the
+    index of z_a of slot k in the full NLP's x (-1: not an unknown); ``factors[a]``:
+    dz_a/dx (a float or a parameter expression: z depends linearly on x); ``pos``: full x
+    index -> index in the variant's unknowns (-1: left out). Slots sharing an unknown
+    (the controller parameters) are summed by a constant sparse matrix.
+    """
+    nnz, N = hz.shape
+    if nnz == 0 or N == 0:
+        return ca.MX(nxs, nxs)
+    ia, ib = xindex[hz_rows], xindex[hz_cols]
+    xa, xb = pos[np.maximum(ia, 0)], pos[np.maximum(ib, 0)]
+    ok = (ia >= 0) & (ib >= 0) & (xa >= 0) & (xb >= 0)
+    src = (np.arange(nnz)[:, None] + nnz * np.arange(N)[None, :])[ok]
+    v = _scaled(
+        ca.vec(hz), [factors[a] * factors[b] for a, b in zip(hz_rows, hz_cols, strict=True)], N
+    )
+    i, j = np.minimum(xa, xb)[ok], np.maximum(xa, xb)[ok]
+    return _scatter(v, i, j, src, (nxs, nxs))
+
+
+def _slot_jacobian(
+    jz: ca.MX,
+    jz_rows: np.ndarray,
+    jz_cols: np.ndarray,
+    out_row: np.ndarray,
+    xindex: np.ndarray,
+    factors: list,
+    pos: np.ndarray,
+    nxs: int,
+) -> ca.MX:
+    """Jacobian (in the NLP's unknowns) of a mapped slot function: ``jz`` (nnz x N) the
+    nonzeros of each slot's Jacobian in z (pattern ``jz_rows``, ``jz_cols``), ``out_row``
+    (m x N): the row of the call's output that slot k's output r lands on; the rest as in
+    :func:`_slot_hessian`."""
+    nnz, N = jz.shape
+    nrow = int(out_row.size)
+    if nnz == 0 or N == 0:
+        return ca.MX(nrow, nxs)
+    ic = xindex[jz_cols]
+    xc = pos[np.maximum(ic, 0)]
+    ok = (ic >= 0) & (xc >= 0)
+    src = (np.arange(nnz)[:, None] + nnz * np.arange(N)[None, :])[ok]
+    v = _scaled(ca.vec(jz), [factors[c] for c in jz_cols], N)
+    return _scatter(v, out_row[jz_rows][ok], xc[ok], src, (nrow, nxs))
+
+
 @dataclass
 class _GridCall:
     """Calls the mapped slot function on slices of the NLP's x and p (MX).
@@ -244,6 +345,7 @@ class _GridCall:
     """
 
     fmaps: dict  # number of slots -> mapped slot function
+    dmaps: dict  # number of slots -> mapped slot derivatives (see _local_derivatives)
     nslots: int
     n_theta: int
     omega_off: int
@@ -255,7 +357,7 @@ class _GridCall:
     n_active: int | None = None
     g_off: int = 0  # first output row in the full NLP's g
 
-    def __call__(self, x: ca.MX, p: ca.MX) -> ca.MX:
+    def _inputs(self, x: ca.MX, p: ca.MX) -> tuple[int, list]:
         N = self.nslots if self.n_active is None else self.n_active
         theta = ca.repmat(x[: self.n_theta], 1, N)
         omega = p[self.omega_off : self.omega_off + N].T
@@ -274,8 +376,55 @@ class _GridCall:
         lev = ca.repmat(ca.vertcat(*levs), 1, N)
         nb = ca.repmat(ca.vertcat(*nbs), 1, N)
         rs = p[self.rs_off : self.rs_off + N].T
-        res, cons = self.fmaps[N](theta, lift, omega, data, lev, nb, rs)
+        return N, [theta, lift, omega, data, lev, nb, rs]
+
+    def __call__(self, x: ca.MX, p: ca.MX) -> ca.MX:
+        N, args = self._inputs(x, p)
+        res, cons = self.fmaps[N](*args)
         return ca.vertcat(ca.vec(res), ca.vec(cons))
+
+    def _local(self, p: ca.MX, N: int) -> tuple[np.ndarray, list]:
+        """(x index of each local unknown z = [theta, X_k, levels] per slot, dz/dx)."""
+        nz = self.n_theta + self.nlift + len(self.specs)
+        xindex = np.full((nz, N), -1, np.int64)
+        xindex[: self.n_theta] = np.arange(self.n_theta)[:, None]
+        xindex[self.n_theta : self.n_theta + self.nlift] = (
+            self.lift_off + np.arange(self.nlift)[:, None] + self.nlift * np.arange(N)[None, :]
+        )
+        factors: list = [1.0] * (self.n_theta + self.nlift)
+        for i, (_blk, _data_off, g_off, gsc_off, _bound) in enumerate(self.specs):
+            if g_off is not None:  # an objective's level: epigraph unknown times its scale
+                xindex[self.n_theta + self.nlift + i] = g_off
+                factors.append(p[gsc_off])
+            else:
+                factors.append(1.0)  # not an unknown: its entries are dropped
+        return xindex, factors
+
+    def hessian(self, x: ca.MX, p: ca.MX, lam: ca.MX, pos: np.ndarray, nxs: int) -> ca.MX:
+        """Upper triangle of the Hessian of ``lam' call(x, p)`` in the variant's unknowns,
+        slot by slot (local coordinates z = [theta, X_k, levels])."""
+        N, args = self._inputs(x, p)
+        n_con = sum(spec[0].m for spec in self.specs)
+        lres = ca.reshape(lam[: self.nlift * N], self.nlift, N)
+        lcon = ca.reshape(lam[self.nlift * N :], n_con, N)
+        fh, rows, cols = self.dmaps[N]["hess"]
+        xindex, factors = self._local(p, N)
+        return _slot_hessian(fh(*args, lres, lcon), rows, cols, xindex, factors, pos, nxs)
+
+    def jacobian(self, x: ca.MX, p: ca.MX, pos: np.ndarray, nxs: int) -> ca.MX:
+        """Jacobian of ``call(x, p)`` in the variant's unknowns, slot by slot."""
+        N, args = self._inputs(x, p)
+        n_con = sum(spec[0].m for spec in self.specs)
+        fj, rows, cols = self.dmaps[N]["jac"]
+        k = np.arange(N)[None, :]
+        out_row = np.vstack(
+            [
+                np.arange(self.nlift)[:, None] + self.nlift * k,
+                self.nlift * N + np.arange(n_con)[:, None] + n_con * k,
+            ]
+        )
+        xindex, factors = self._local(p, N)
+        return _slot_jacobian(fj(*args), rows, cols, out_row, xindex, factors, pos, nxs)
 
     def rows(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """(x indices of the lifted unknowns, output rows) of the first ``n`` slots, in the
@@ -298,6 +447,7 @@ class _Track:
 
     req: Requirement
     fmap: ca.Function
+    dmap: dict  # mapped slot derivatives (see _local_derivatives)
     n: int
     x_off: int
     p_off: int
@@ -309,13 +459,46 @@ class _Track:
     n_theta: int = 0
 
     def __call__(self, x: ca.MX, p: ca.MX) -> ca.MX:
+        return ca.vec(self.fmap(*self._inputs(x, p)))
+
+    def _inputs(self, x: ca.MX, p: ca.MX) -> list:
         N = self.n
         theta = ca.repmat(x[: self.n_theta], 1, N)
         r = x[self.x_off : self.x_off + N].T
         wref = p[self.p_off : self.p_off + N].T
         lev, nb = _level(x, p, self.lev_x, self.lev_p, self.bound, self.rtol)
-        out = self.fmap(theta, r, wref, ca.repmat(lev, 1, N), ca.repmat(nb, 1, N))
-        return ca.vec(out)
+        return [theta, r, wref, ca.repmat(lev, 1, N), ca.repmat(nb, 1, N)]
+
+    def _local(self, p: ca.MX) -> tuple[np.ndarray, list]:
+        """(x index of each local unknown z = [theta, r, level] per slot, dz/dx)."""
+        N = self.n
+        xindex = np.full((self.n_theta + 2, N), -1, np.int64)
+        xindex[: self.n_theta] = np.arange(self.n_theta)[:, None]
+        xindex[self.n_theta] = self.x_off + np.arange(N)
+        factors: list = [1.0] * (self.n_theta + 1)
+        if self.lev_x is not None:
+            xindex[self.n_theta + 1] = self.lev_x
+            factors.append(p[self.lev_p])
+        else:
+            factors.append(1.0)  # not an unknown: its entries are dropped
+        return xindex, factors
+
+    def hessian(self, x: ca.MX, p: ca.MX, lam: ca.MX, pos: np.ndarray, nxs: int) -> ca.MX:
+        """Upper triangle of the Hessian of ``lam' call(x, p)`` in the variant's unknowns
+        (local coordinates z = [theta, r, level])."""
+        fh, rows, cols = self.dmap["hess"]
+        hz = fh(*self._inputs(x, p), ca.reshape(lam, 3, self.n))
+        xindex, factors = self._local(p)
+        return _slot_hessian(hz, rows, cols, xindex, factors, pos, nxs)
+
+    def jacobian(self, x: ca.MX, p: ca.MX, pos: np.ndarray, nxs: int) -> ca.MX:
+        """Jacobian of ``call(x, p)`` in the variant's unknowns, slot by slot."""
+        fj, rows, cols = self.dmap["jac"]
+        out_row = np.arange(3)[:, None] + 3 * np.arange(self.n)[None, :]
+        xindex, factors = self._local(p)
+        return _slot_jacobian(
+            fj(*self._inputs(x, p)), rows, cols, out_row, xindex, factors, pos, nxs
+        )
 
     def bounds(self, freqs: list[float]) -> tuple[np.ndarray, ...]:
         """(lbx, ubx, lbg, ubg) of the slots for the tracked frequencies ``freqs``."""
@@ -334,25 +517,49 @@ class _Track:
 
 
 class _Divergence(ca.Callback):
-    """IPOPT iteration callback that stops a solve whose primal infeasibility (largest bound
-    violation of g) has stayed above ``limit`` for ``patience`` iterations: the iterate has
-    left the region where the lifted responses and the Lyapunov certificate mean anything,
-    IPOPT then spends its time in heavily regularized factorizations (measured: 0.9 s per
-    iteration against 0.05 s), and the start is better restarted. Deterministic (no timing)."""
+    """IPOPT iteration callback that stops a diverging solve: the primal infeasibility
+    (largest bound violation of g) has stayed above ``limit`` for ``patience`` iterations,
+    or the largest constraint multiplier has stayed above ``lam_limit`` for
+    ``lam_patience`` iterations. The iterate has then left the region where the lifted
+    responses and the Lyapunov certificate mean anything, and IPOPT spends its time in
+    heavily regularized factorizations (measured on the paper-size problem: 0.9 s per
+    iteration against 0.05 s; in the second case multipliers 1e7 -> 1e11 within ten
+    iterations, 1-3.6 s each, until the 120 s wall-time limit, while they stay below 1e4
+    on solves that converge, the problem being scaled). The start is better restarted.
+    Deterministic (no timing). ``reason`` names the test that fired."""
 
-    def __init__(self, name: str, nx: int, ng: int, np_: int, limit=10.0, patience=10):
+    def __init__(
+        self,
+        name: str,
+        nx: int,
+        ng: int,
+        np_: int,
+        limit=10.0,
+        patience=10,
+        lam_limit=1e7,
+        lam_patience=5,
+        runaway=None,
+        runaway_patience=15,
+        runaway_feas=1e-3,
+    ):
         ca.Callback.__init__(self)
         self._dims = [nx, 1, ng, nx, ng, np_]
         self.limit, self.patience = float(limit), int(patience)
+        self.lam_limit, self.lam_patience = float(lam_limit), int(lam_patience)
+        self.runaway, self.runaway_patience = runaway, int(runaway_patience)
+        self.runaway_feas = float(runaway_feas)
+        self.run_count = 0
         self.lbg = np.full(ng, -np.inf)
         self.ubg = np.full(ng, np.inf)
-        self.count = 0
+        self.count = self.lam_count = 0
         self.stopped = False
+        self.reason: str | None = None
         self.construct(name, {})
 
     def reset(self, lbg: np.ndarray, ubg: np.ndarray) -> None:
         self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
-        self.count, self.stopped = 0, False
+        self.count, self.lam_count, self.stopped, self.reason = 0, 0, False, None
+        self.run_count = 0
 
     def get_n_in(self):
         return ca.nlpsol_n_out()
@@ -373,7 +580,20 @@ class _Divergence(ca.Callback):
         g = np.array(arg[2]).ravel()
         viol = float(np.max(np.maximum(self.lbg - g, g - self.ubg), initial=0.0))
         self.count = self.count + 1 if viol > self.limit else 0
-        self.stopped = self.count >= self.patience
+        lam = float(np.max(np.abs(np.array(arg[4]).ravel()), initial=0.0))
+        self.lam_count = self.lam_count + 1 if lam > self.lam_limit else 0
+        if self.runaway is not None:
+            away = self.runaway(np.array(arg[0]).ravel())
+            self.run_count = self.run_count + 1 if away else 0
+        fired = None
+        if self.count >= self.patience:
+            fired = "Diverged_Infeasibility"
+        elif self.lam_count >= self.lam_patience:
+            fired = "Diverged_Multipliers"
+        elif self.run_count >= self.runaway_patience and viol < self.runaway_feas:
+            fired = "Stopped_Runaway_Pole"
+        self.stopped = fired is not None
+        self.reason = fired or self.reason
         return [1 if self.stopped else 0]
 
 
@@ -581,12 +801,14 @@ class SynthesisSolver:
                 ubx_parts.append(np.full(lift.numel(), np.inf))
             rs_off = p_off()
             p_parts.append(ca.SX.sym("rs", self.nslots))
-            fslot = self._slot_function([g[0] for g in grid_specs])
-            fmaps = {self.nslots: fslot.map(self.nslots)}
-            if self.n_base < self.nslots:
-                fmaps[self.n_base] = fslot.map(self.n_base)
+            fslot, dslot = self._slot_function([g[0] for g in grid_specs])
+            fmaps, dmaps = {}, {}
+            for N in {self.nslots, self.n_base}:
+                fmaps[N] = fslot.map(N)
+                dmaps[N] = {k: (f.map(N), r, c) for k, (f, r, c) in dslot.items()}
             call = _GridCall(
                 fmaps,
+                dmaps,
                 self.nslots,
                 s.n_params,
                 omega_off,
@@ -611,8 +833,9 @@ class SynthesisSolver:
             modal = ModalResponse(blk.wp)
             if not modal.ok:
                 continue
-            fn = self._track_function(modal)
-            tr = _Track(blk.req, fn.map(nt), nt, x_off(), p_off(), -1, g_off, gsc_off, bound)
+            fn, dfn = self._track_function(modal)
+            dmap = {k: (f.map(nt), r, c) for k, (f, r, c) in dfn.items()}
+            tr = _Track(blk.req, fn.map(nt), dmap, nt, x_off(), p_off(), -1, g_off, gsc_off, bound)
             x_parts.append(ca.SX.sym(f"r_{blk.req.name}", nt))
             lbx_parts.append(np.full(nt, 1.0))
             ubx_parts.append(np.full(nt, 1.0))
@@ -680,16 +903,19 @@ class SynthesisSolver:
         xm = ca.MX.sym("x", x.numel())
         pm = ca.MX.sym("p", p.numel())
 
-        def assemble(xv: ca.MX, tracks: bool, record: bool = False):
+        def assemble(xv: ca.MX, tracks: bool, record: bool = False, pieces: list | None = None):
             """Objective and constraints at ``xv`` (the tracked-peak terms when asked);
-            ``record``: the layout of the full NLP (offsets of the MX terms are kept)."""
+            ``record``: the layout of the full NLP (offsets of the MX terms are kept);
+            ``pieces``: filled with (mapped term or None, its rows) in the order of g."""
             fv, gv = fsx(xv, pm)
             gl, lo_l, hi_l = [gv], list(lbg), list(ubg)
+            parts: list = [(None, gv)]
             if mx_terms_h2 is not None:
                 gcall, glo, ghi, fcall = mx_terms_h2
                 ge = gcall(xv, pm)
                 if ge.numel():
                     gl.append(ge)
+                    parts.append((None, ge))
                     lo_l.append(glo)
                     hi_l.append(ghi)
                 fv = fv + fcall(xv, pm)
@@ -699,8 +925,11 @@ class SynthesisSolver:
                 if record:
                     call.g_off = int(sum(v.size for v in lo_l))
                 gl.append(call(xv, pm))
+                parts.append((call, gl[-1]))
                 lo_l.append(lo)
                 hi_l.append(hi)
+            if pieces is not None:
+                pieces += parts
             return fv, ca.vertcat(*gl), lo_l, hi_l
 
         self._assemble = assemble
@@ -729,6 +958,9 @@ class SynthesisSolver:
         ipopt.update({f"ipopt.{k}": v for k, v in opts.ipopt.items()})
         self.nlp = {"x": xm, "p": pm, "f": fm, "g": gm}
         self._variants: dict = {}
+        self._runaway_stop = opts.runaway_stop
+        self._variant_x: dict = {}
+        self._derivs: dict = {}
         self._ipopt_opts = ipopt
         self._solvers: dict = {}
         self.solver = self._get_solver(False, cold=True, full=False)[0]
@@ -764,9 +996,10 @@ class SynthesisSolver:
         n_g = sum(1 for r in reqs if r.role == "constraint" or has_tau)
         return gcall, np.zeros(n_g), np.full(n_g, np.inf), fcall
 
-    def _slot_function(self, blocks: list[_HinfBlock]) -> ca.Function:
+    def _slot_function(self, blocks: list[_HinfBlock]) -> tuple[ca.Function, dict]:
         """At one grid point: residual of the lifted response (j w I - Ak) X - Bk and, for
-        each H-infinity requirement, e_k(level I - H)/norm_by >= 0 with K = Ck X + Dk."""
+        each H-infinity requirement, e_k(level I - H)/norm_by >= 0 with K = Ck X + Dk; with
+        its derivative functions (see :func:`_local_derivatives`)."""
         st = self.structure
         n, ny = st.order, st.ny
         th = ca.SX.sym("th", st.n_params)
@@ -796,11 +1029,15 @@ class SynthesisSolver:
             off += blk.per_slot
             M = CMat.eye(blk.m).scale(lev[i]) - H
             cons += _esym(M.scale(1.0 / nb[i]), blk.m)
-        return ca.Function("slot", [th, lift, w, d, lev, nb, rs], [res, ca.vertcat(*cons)])
+        cons = ca.vertcat(*cons)
+        ins = [th, lift, w, d, lev, nb, rs]
+        derivs = _local_derivatives("slot", ins, [th, lift, lev], [res, cons])
+        return ca.Function("slot", ins, [res, cons]), derivs
 
-    def _track_function(self, modal: ModalResponse) -> ca.Function:
+    def _track_function(self, modal: ModalResponse) -> tuple[ca.Function, dict]:
         """One tracked peak: (theta, r, w_ref, level, norm) -> [(level - f)/norm,
-        df/dr/norm, d2f/dr2/norm] with f = sigma_max(G(j w_ref r))^2 (one-column/row G)."""
+        df/dr/norm, d2f/dr2/norm] with f = sigma_max(G(j w_ref r))^2 (one-column/row G);
+        with its derivative functions (see :func:`_local_derivatives`)."""
         st = self.structure
         th = ca.SX.sym("th", st.n_params)
         r = ca.SX.sym("r")
@@ -814,7 +1051,9 @@ class SynthesisSolver:
         df = ca.jacobian(f, r)
         ddf = ca.jacobian(df, r)
         out = ca.vertcat((lev - f) / nb, df / nb, ddf / nb)
-        return ca.Function("peak", [th, r, wref, lev, nb], [out])
+        ins = [th, r, wref, lev, nb]
+        derivs = _local_derivatives("peak", ins, [th, r, lev], [out])
+        return ca.Function("peak", ins, [out]), derivs
 
     @staticmethod
     def _check_feedthrough(r: Requirement, D: ca.SX, theta: ca.SX) -> None:
@@ -843,6 +1082,11 @@ class SynthesisSolver:
     #: a stalled solve whose controller has a pole faster than this many times the upper
     #: edge of the plant's band is diagnosed as running away (see :meth:`_runaway`)
     RUNAWAY_FACTOR = 10.0
+
+    def _runaway_theta(self, x: np.ndarray) -> bool:
+        """Mid-solve test of the watch: the controller of iterate ``x`` has run away."""
+        K = self.controller(x[: self.structure.n_params])
+        return self._runaway(K) is not None
 
     def _runaway(self, K: control.StateSpace) -> str | None:
         """Diagnosis of a stalled solve whose controller poles run away: the objective's
@@ -942,6 +1186,7 @@ class SynthesisSolver:
             return self._variants[key]
         if tracks and full:
             self._variants[key] = (self.nlp, None, None)
+            self._variant_x[key] = self.nlp["x"]
             return self._variants[key]
         drop_x, drop_g = [np.zeros(0, int)], [np.zeros(0, int)]
         fill = np.zeros(self.nx)
@@ -960,10 +1205,11 @@ class SynthesisSolver:
         nk = keep_x.size
         xs = ca.MX.sym("xs", nk)
         E = sp.csc_matrix((np.ones(nk), (keep_x, np.arange(nk))), shape=(self.nx, nk))
+        xv = ca.mtimes(ca.DM(E), xs) + ca.DM(fill)
         if call is not None and not full:
             call.n_active = self.n_base
         try:
-            fs, gs, _, _ = self._assemble(ca.mtimes(ca.DM(E), xs) + ca.DM(fill), tracks)
+            fs, gs, _, _ = self._assemble(xv, tracks)
         finally:
             if call is not None:
                 call.n_active = None
@@ -971,7 +1217,63 @@ class SynthesisSolver:
             raise AssertionError(f"NLP variant: {gs.numel()} rows, expected {keep_g.size}")
         nlp = {"x": xs, "p": self.nlp["p"], "f": fs, "g": gs}
         self._variants[key] = (nlp, keep_x, keep_g)
+        self._variant_x[key] = xv
         return self._variants[key]
+
+    def _derivatives(self, tracks: bool, full: bool) -> dict[str, ca.Function]:
+        """``hess_lag`` (upper triangle of the Lagrangian's Hessian) and ``jac_g`` of a
+        variant of the NLP.
+
+        The grid and tracked-peak terms are mapped slot functions: CasADi's AD of the whole
+        graph colours the derivatives through the controller parameters that every slot
+        shares and evaluates the map once per colour (measured on the paper-size problem:
+        the Hessian 27 ms of a 55 ms iteration). Here each slot's Hessian and Jacobian are
+        SX functions of its own few unknowns (controller parameters, lifted response, level),
+        mapped once, and the slots are summed into the NLP's pattern by constant sparse
+        matrices; the rest (H2 terms, certificates) is left to CasADi.
+        """
+        tracks = tracks and bool(self._tracks)
+        full = self._is_full(full)
+        key = (tracks, full)
+        if key in self._derivs:
+            return self._derivs[key]
+        nlp, keep_x, _keep_g = self._variant(tracks, full)
+        xs, xv, pm = nlp["x"], self._variant_x[key], nlp["p"]
+        nxs = xs.numel()
+        pos = np.full(self.nx, -1, np.int64)
+        pos[np.arange(self.nx) if keep_x is None else keep_x] = np.arange(nxs)
+        call = self._grid_call
+        if call is not None and not full:
+            call.n_active = self.n_base
+        try:
+            pieces: list = []
+            fv, gv, _, _ = self._assemble(xv, tracks, pieces=pieces)
+            lam_f = ca.MX.sym("lam_f")
+            lam_g = ca.MX.sym("lam_g", gv.numel())
+            L = lam_f * fv
+            hess, jac = [], []
+            off = 0
+            for owner, expr in pieces:
+                n = expr.numel()
+                if isinstance(owner, (_GridCall, _Track)):
+                    hess.append(owner.hessian(xv, pm, lam_g[off : off + n], pos, nxs))
+                    jac.append(owner.jacobian(xv, pm, pos, nxs))
+                else:
+                    if n:
+                        L = L + ca.dot(lam_g[off : off + n], expr)
+                    jac.append(ca.jacobian(expr, xs))
+                off += n
+        finally:
+            if call is not None:
+                call.n_active = None
+        H = ca.triu(ca.hessian(L, xs)[0])
+        for h in hess:
+            H = H + h
+        self._derivs[key] = {
+            "hess_lag": ca.Function("hess_l", [xs, pm, lam_f, lam_g], [H]),
+            "jac_g": ca.Function("jac_g", [xs, pm], [gv, ca.vertcat(*jac)]),
+        }
+        return self._derivs[key]
 
     def _is_full(self, full: bool) -> bool:
         return full or self._grid_call is None or self.n_base == self.nslots
@@ -1002,7 +1304,18 @@ class SynthesisSolver:
                 + ("" if cold else "_warm")
             )
             nlp = self._variant(tracks, full)[0]
-            cb = _Divergence(name + "_watch", nlp["x"].numel(), nlp["g"].numel(), nlp["p"].numel())
+            if self.problem.options.slot_derivatives:
+                d = self._derivatives(tracks, full)
+                opts["jac_g"] = d["jac_g"]
+                if self.problem.options.hessian == "exact":
+                    opts["hess_lag"] = d["hess_lag"]
+            cb = _Divergence(
+                name + "_watch",
+                nlp["x"].numel(),
+                nlp["g"].numel(),
+                nlp["p"].numel(),
+                runaway=self._runaway_theta if cold and self._runaway_stop else None,
+            )
             opts["iteration_callback"] = cb
             self._solvers[key] = (ca.nlpsol(name, "ipopt", nlp, opts), cb)
         return self._solvers[key]
@@ -1035,7 +1348,7 @@ class SynthesisSolver:
             sol = {k: np.array(sol[k]).ravel() for k in ("x", "lam_x", "lam_g", "f")}
         st = dict(solver.stats())
         if watch.stopped:
-            st["return_status"] = "Diverged_Infeasibility"
+            st["return_status"] = watch.reason
         return sol, st
 
     def _warm(
@@ -1331,7 +1644,7 @@ class SynthesisSolver:
                     tracks = self._seed_tracks(K, ver)
                     extra = self._with_peak_clusters(K, extra)
                     history[-1]["polish"] = "tracked warm re-solve from the stalled iterate"
-                    cold = False
+                    cold = status == "Stopped_Runaway_Pole"
                     continue
             if (
                 not converged

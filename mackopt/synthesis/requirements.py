@@ -138,7 +138,14 @@ class SolverOptions:
     objective changes by less than ``acceptable_obj_change`` (relative) over 10 iterations
     that meet ``acceptable_tol``. ``stability_margin``: closed-loop poles must satisfy
     Re(s) < -margin (rad/s); ``controller_margin`` likewise for the controller when it must
-    be stable. ``hessian``: ``"exact"`` or ``"limited-memory"``. ``max_wall_time_s``: wall
+    be stable. ``hessian``: ``"exact"`` or ``"limited-memory"``; ``slot_derivatives``: the
+    constraint Jacobian's and the exact Hessian's grid and tracked-peak terms assembled from
+    per-slot derivatives (default; False: CasADi's AD of the whole graph, the same values,
+    slower). ``runaway_stop``: stop a cold solve once the controller's spectral radius has
+    exceeded ``SynthesisSolver.RUNAWAY_FACTOR`` times the plant band for 15 iterations (at
+    the first iterate with constraint violation < 1e-3), then polish it by a cold tracked
+    re-solve: about twice as fast on run-away starts, at worse objectives of that valley
+    (off by default; docs/synthesis.md). ``max_wall_time_s``: wall
     time limit of one IPOPT solve (s). ``restarts``: re-solves from the start's initial
     controller when IPOPT stops without converging (``max_iter`` per cold solve, half of it
     per warm re-solve), with the local peaks of the stalled iterate added to the grid.
@@ -177,6 +184,8 @@ class SolverOptions:
     stability_margin: float = 0.0
     controller_margin: float = 0.0
     hessian: str = "exact"
+    slot_derivatives: bool = True
+    runaway_stop: bool = False
     print_level: int = 0
     ipopt: dict = field(default_factory=dict)
 
