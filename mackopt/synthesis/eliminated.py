@@ -42,6 +42,9 @@ class EliminatedH2:
         self._nonlinear: list[bool] = []
         self._curv: list[ca.Function] = []
         self._const: list[tuple | None] = []
+        # affine channels: (matrices at theta = 0, d vec(M)/dtheta), so that the matrices
+        # at theta are one product each instead of a CasADi call per channel and point
+        self._lin: list[tuple | None] = []
         self.sizes = []
         for A, B, C in channels:
             pa, pb, pc = _pattern(A, theta), _pattern(B, theta), _pattern(C, theta)
@@ -60,11 +63,15 @@ class EliminatedH2:
             self._nonlinear.append(hphi.nnz() > 0)
             self._curv.append(ca.Function("c", [theta, wa, wb, wc], [ca.densify(hphi)]))
             affine = not any(ca.depends_on(J, theta) for J in jacs)
-            self._const.append(
-                self._derivatives(*(np.array(J) for J in jac(np.zeros(self.n_theta))), A.shape[0])
-                if affine and keep.size
-                else None
-            )
+            lin = None
+            if affine and keep.size:
+                zero = np.zeros(self.n_theta)
+                dmats = [np.array(J) for J in jac(zero)]
+                lin = ([np.array(M) for M in mats(zero)], dmats)
+                self._const.append(self._derivatives(*dmats, A.shape[0]))
+            else:
+                self._const.append(None)
+            self._lin.append(lin)
         self._cache_theta: np.ndarray | None = None
         self._cache: tuple[np.ndarray, np.ndarray] | None = None
         self._hess_theta: np.ndarray | None = None
@@ -88,7 +95,14 @@ class EliminatedH2:
 
     def _channel(self, i: int, theta: np.ndarray):
         mats, jac = self._f[i]
-        A, B, C = (np.array(v) for v in mats(theta))
+        lin = self._lin[i]
+        if lin is not None:
+            A, B, C = (
+                M0 + (dM @ theta).reshape(M0.shape, order="F")
+                for M0, dM in zip(lin[0], lin[1], strict=True)
+            )
+        else:
+            A, B, C = (np.array(v) for v in mats(theta))
         der = self._const[i]
         if der is None:
             n = A.shape[0]
