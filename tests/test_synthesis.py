@@ -451,3 +451,23 @@ def test_runaway_controller_pole_is_diagnosed():
     assert solver._runaway(slow) is None
     msg = solver._runaway(fast)
     assert msg is not None and "controller_max_frequency" in msg
+
+
+@pytest.mark.parametrize("flag", [False, True])
+def test_runaway_stop_option_reaches_the_cold_solves_watch(flag):
+    plant = small_noise_amplifier().plant()
+    st = ControllerStructure("tridiagonal", 2, 1, 1, True)
+    prob = SynthesisProblem(
+        plant, st, [Requirement("h2", "z1")], options=SolverOptions(runaway_stop=flag)
+    )
+    solver = SynthesisSolver(prob)
+    _, cold_watch = solver._get_solver(False, cold=True, full=False)
+    _, warm_watch = solver._get_solver(False, cold=False, full=False)
+    assert (cold_watch.runaway is not None) == flag
+    assert warm_watch.runaway is None  # warm refinement rounds are never cut short
+    if flag:
+        hi = solver.plant_band()[1]
+        slow = st.params_from_ss(control.ss(control.tf([1.0], [1.0, 1.5 * hi, 0.5 * hi**2])))
+        fast = st.params_from_ss(control.ss(control.tf([1.0], [1.0, 31 * hi, 30 * hi**2])))
+        assert cold_watch.runaway(slow) is False
+        assert cold_watch.runaway(fast) is True

@@ -958,7 +958,6 @@ class SynthesisSolver:
         ipopt.update({f"ipopt.{k}": v for k, v in opts.ipopt.items()})
         self.nlp = {"x": xm, "p": pm, "f": fm, "g": gm}
         self._variants: dict = {}
-        self._runaway_stop = opts.runaway_stop
         self._variant_x: dict = {}
         self._derivs: dict = {}
         self._ipopt_opts = ipopt
@@ -1314,7 +1313,7 @@ class SynthesisSolver:
                 nlp["x"].numel(),
                 nlp["g"].numel(),
                 nlp["p"].numel(),
-                runaway=self._runaway_theta if cold and self._runaway_stop else None,
+                runaway=self._runaway_theta if cold and self.problem.options.runaway_stop else None,
             )
             opts["iteration_callback"] = cb
             self._solvers[key] = (ca.nlpsol(name, "ipopt", nlp, opts), cb)
