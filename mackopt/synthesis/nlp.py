@@ -22,6 +22,7 @@ the problem re-solved warm-started (adaptive grid).
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -548,18 +549,14 @@ class _Divergence(ca.Callback):
         self.lam_limit, self.lam_patience = float(lam_limit), int(lam_patience)
         self.runaway, self.runaway_patience = runaway, int(runaway_patience)
         self.runaway_feas = float(runaway_feas)
-        self.run_count = 0
-        self.lbg = np.full(ng, -np.inf)
-        self.ubg = np.full(ng, np.inf)
-        self.count = self.lam_count = 0
-        self.stopped = False
         self.reason: str | None = None
+        self.reset(np.full(ng, -np.inf), np.full(ng, np.inf))
         self.construct(name, {})
 
     def reset(self, lbg: np.ndarray, ubg: np.ndarray) -> None:
         self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
-        self.count, self.lam_count, self.stopped, self.reason = 0, 0, False, None
-        self.run_count = 0
+        self.count = self.lam_count = self.run_count = 0
+        self.stopped, self.reason = False, None
 
     def get_n_in(self):
         return ca.nlpsol_n_out()
@@ -934,7 +931,8 @@ class SynthesisSolver:
 
         self._assemble = assemble
         self._grid_call = next((c for c, _, _ in mx_terms if isinstance(c, _GridCall)), None)
-        fm, gm, lbg_all, ubg_all = assemble(xm, True, record=True)
+        full_pieces: list = []
+        fm, gm, lbg_all, ubg_all = assemble(xm, True, record=True, pieces=full_pieces)
         self.nx, self.np_, self.ng = x.numel(), p.numel(), gm.numel()
         self.lbg = np.concatenate(lbg_all) if lbg_all else np.zeros(0)
         self.ubg = np.concatenate(ubg_all) if ubg_all else np.zeros(0)
@@ -958,7 +956,8 @@ class SynthesisSolver:
         ipopt.update({f"ipopt.{k}": v for k, v in opts.ipopt.items()})
         self.nlp = {"x": xm, "p": pm, "f": fm, "g": gm}
         self._variants: dict = {}
-        self._variant_x: dict = {}
+        # per variant: (x of the full NLP as an expression of its unknowns, its g pieces)
+        self._variant_x: dict = {(True, True): (xm, full_pieces)}
         self._derivs: dict = {}
         self._ipopt_opts = ipopt
         self._solvers: dict = {}
@@ -1185,7 +1184,6 @@ class SynthesisSolver:
             return self._variants[key]
         if tracks and full:
             self._variants[key] = (self.nlp, None, None)
-            self._variant_x[key] = self.nlp["x"]
             return self._variants[key]
         drop_x, drop_g = [np.zeros(0, int)], [np.zeros(0, int)]
         fill = np.zeros(self.nx)
@@ -1205,19 +1203,28 @@ class SynthesisSolver:
         xs = ca.MX.sym("xs", nk)
         E = sp.csc_matrix((np.ones(nk), (keep_x, np.arange(nk))), shape=(self.nx, nk))
         xv = ca.mtimes(ca.DM(E), xs) + ca.DM(fill)
-        if call is not None and not full:
-            call.n_active = self.n_base
-        try:
-            fs, gs, _, _ = self._assemble(xv, tracks)
-        finally:
-            if call is not None:
-                call.n_active = None
+        pieces: list = []
+        with self._slots(full):
+            fs, gs, _, _ = self._assemble(xv, tracks, pieces=pieces)
         if gs.numel() != keep_g.size:
             raise AssertionError(f"NLP variant: {gs.numel()} rows, expected {keep_g.size}")
         nlp = {"x": xs, "p": self.nlp["p"], "f": fs, "g": gs}
         self._variants[key] = (nlp, keep_x, keep_g)
-        self._variant_x[key] = xv
+        self._variant_x[key] = (xv, pieces)
         return self._variants[key]
+
+    @contextmanager
+    def _slots(self, full: bool):
+        """The grid call limited to the base grid while a variant without the reserved
+        slots is built (``full=False``)."""
+        call = self._grid_call
+        if call is not None and not full:
+            call.n_active = self.n_base
+        try:
+            yield
+        finally:
+            if call is not None:
+                call.n_active = None
 
     def _derivatives(self, tracks: bool, full: bool) -> dict[str, ca.Function]:
         """``hess_lag`` (upper triangle of the Lagrangian's Hessian) and ``jac_g`` of a
@@ -1237,21 +1244,17 @@ class SynthesisSolver:
         if key in self._derivs:
             return self._derivs[key]
         nlp, keep_x, _keep_g = self._variant(tracks, full)
-        xs, xv, pm = nlp["x"], self._variant_x[key], nlp["p"]
+        xs, pm, fv, gv = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
+        xv, pieces = self._variant_x[key]
         nxs = xs.numel()
         pos = np.full(self.nx, -1, np.int64)
         pos[np.arange(self.nx) if keep_x is None else keep_x] = np.arange(nxs)
-        call = self._grid_call
-        if call is not None and not full:
-            call.n_active = self.n_base
-        try:
-            pieces: list = []
-            fv, gv, _, _ = self._assemble(xv, tracks, pieces=pieces)
-            lam_f = ca.MX.sym("lam_f")
-            lam_g = ca.MX.sym("lam_g", gv.numel())
-            L = lam_f * fv
-            hess, jac = [], []
-            off = 0
+        lam_f = ca.MX.sym("lam_f")
+        lam_g = ca.MX.sym("lam_g", gv.numel())
+        L = lam_f * fv
+        hess, jac = [], []
+        off = 0
+        with self._slots(full):
             for owner, expr in pieces:
                 n = expr.numel()
                 if isinstance(owner, (_GridCall, _Track)):
@@ -1262,9 +1265,6 @@ class SynthesisSolver:
                         L = L + ca.dot(lam_g[off : off + n], expr)
                     jac.append(ca.jacobian(expr, xs))
                 off += n
-        finally:
-            if call is not None:
-                call.n_active = None
         H = ca.triu(ca.hessian(L, xs)[0])
         for h in hess:
             H = H + h
