@@ -194,7 +194,7 @@ def loop_summary(recs: list[dict]) -> dict:
 
 # ---------------------------------------------------------------------------- batch
 def batch_run(problem: SynthesisProblem, n: int, seed: int, jobs: int, verbose: bool) -> dict:
-    from mackopt.synthesis.multistart import run_batch
+    from mackopt.synthesis.multistart import ran_away, run_batch
 
     done = [0]
 
@@ -214,7 +214,7 @@ def batch_run(problem: SynthesisProblem, n: int, seed: int, jobs: int, verbose: 
     ]
     errors = [r for r in recs if r.get("status") == "error"]
     times = [r["time_s"] for r in conv if isinstance(r.get("time_s"), (int, float))]
-    runaway = [r for r in recs if _ran_away(r)]
+    runaway = [r for r in recs if ran_away(r)]
     return {
         "starts": n,
         "runaway": len(runaway),
@@ -228,7 +228,7 @@ def batch_run(problem: SynthesisProblem, n: int, seed: int, jobs: int, verbose: 
                 "objective": r.get("objective"),
                 "iterations": r.get("iterations"),
                 "time_s": r.get("time_s"),
-                "runaway": _ran_away(r),
+                "runaway": ran_away(r),
             }
             for r in recs
         ],
@@ -243,11 +243,6 @@ def batch_run(problem: SynthesisProblem, n: int, seed: int, jobs: int, verbose: 
         "median_time_converged_s": statistics.median(times) if times else None,
         "solve_time_s": res.summary.get("solve_time_s"),
     }
-
-
-def _ran_away(rec: dict) -> bool:
-    """The start's record carries the run-away-pole diagnosis (SynthesisSolver._runaway)."""
-    return any("controller pole magnitude" in str(n) for n in rec.get("notes") or [])
 
 
 # ---------------------------------------------------------------------------- capped runs

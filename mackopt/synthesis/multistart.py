@@ -54,6 +54,7 @@ from .requirements import SynthesisProblem
 __all__ = [
     "BatchError",
     "BatchResult",
+    "ran_away",
     "run_batch",
     "encode_problem",
     "decode_problem",
@@ -357,9 +358,14 @@ def _format_line(rec: dict, done: int, total: int) -> str:
         status = rec.get("ipopt_status")
         if status:
             text += f" ({status})"
-    if any("controller pole magnitude" in n for n in rec.get("notes") or []):
+    if ran_away(rec):
         text += " [controller pole ran away: see controller_max_frequency]"
     return head + text + tail
+
+
+def ran_away(rec: dict) -> bool:
+    """A start's record carries the run-away-pole diagnosis (``SynthesisSolver._runaway``)."""
+    return any("controller pole magnitude" in str(n) for n in rec.get("notes") or [])
 
 
 class _Sink:
