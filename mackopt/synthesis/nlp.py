@@ -384,6 +384,11 @@ class _GridCall:
         res, cons = self.fmaps[N](*args)
         return ca.vertcat(ca.vec(res), ca.vec(cons))
 
+    @property
+    def n_con(self) -> int:
+        """Grid constraint rows per slot (all H-infinity requirements)."""
+        return sum(spec[0].m for spec in self.specs)
+
     def _local(self, p: ca.MX, N: int) -> tuple[np.ndarray, list]:
         """(x index of each local unknown z = [theta, X_k, levels] per slot, dz/dx)."""
         nz = self.n_theta + self.nlift + len(self.specs)
@@ -405,7 +410,7 @@ class _GridCall:
         """Upper triangle of the Hessian of ``lam' call(x, p)`` in the variant's unknowns,
         slot by slot (local coordinates z = [theta, X_k, levels])."""
         N, args = self._inputs(x, p)
-        n_con = sum(spec[0].m for spec in self.specs)
+        n_con = self.n_con
         lres = ca.reshape(lam[: self.nlift * N], self.nlift, N)
         lcon = ca.reshape(lam[self.nlift * N :], n_con, N)
         fh, rows, cols = self.dmaps[N]["hess"]
@@ -415,7 +420,7 @@ class _GridCall:
     def jacobian(self, x: ca.MX, p: ca.MX, pos: np.ndarray, nxs: int) -> ca.MX:
         """Jacobian of ``call(x, p)`` in the variant's unknowns, slot by slot."""
         N, args = self._inputs(x, p)
-        n_con = sum(spec[0].m for spec in self.specs)
+        n_con = self.n_con
         fj, rows, cols = self.dmaps[N]["jac"]
         k = np.arange(N)[None, :]
         out_row = np.vstack(
@@ -430,7 +435,7 @@ class _GridCall:
     def rows(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """(x indices of the lifted unknowns, output rows) of the first ``n`` slots, in the
         layout of the call over all slots."""
-        n_con = sum(spec[0].m for spec in self.specs)
+        n_con = self.n_con
         xi = self.lift_off + np.arange(self.nlift * n)
         gi = np.concatenate(
             [np.arange(self.nlift * n), self.nlift * self.nslots + np.arange(n_con * n)]
