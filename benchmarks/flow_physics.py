@@ -11,6 +11,11 @@ Stages (``--stages``, comma separated; each reads what the earlier ones saved in
   ln|p_w|`` (pointwise and averaged over ``--window`` delta0*), against the LLST second-mode
   rate ``sigma = -alpha_i Re_delta0*/R`` [1/delta0*] (``mackopt.flow.growth``) over
   ``--x-range``; ``OUT/growth.json``, ``OUT/growth.png``, ``OUT/pwall_F*.npz``.
+* ``llst-base``: the same LLST on the discrete base flow itself (``mackopt.flow.stations``:
+  each grid column's profile, edge-normalized, with its edge Mach and Reynolds numbers)
+  against the similarity LLST and the ``growth`` response (needs ``OUT/pwall_F*.npz``): the
+  rates, N from each LLST's branch I to x = 1885, the edge state along x;
+  ``OUT/llst_base.json``, ``OUT/llst_base.png``.
 * ``sweep``: ``|T_zw|`` (wall pressure at ``--x-end`` and at the paper's z6) over ``--sweep-F``
   (one complex LU each), ``OUT/sweep.json`` / ``sweep.png``.
 * ``resolvent``: optimal gain ``sigma_1`` (``resolvent_gain``, Chu norm, paper sub-domain)
@@ -54,7 +59,9 @@ from mackopt.flow.growth import (  # noqa: E402
     windowed_growth_rate,
 )
 from mackopt.flow.mesh import Mesh, MeshConfig, mesh_profile  # noqa: E402
+from mackopt.flow.nfactor import n_factors  # noqa: E402
 from mackopt.flow.ns2d import NSConfig, NSOperator  # noqa: E402
+from mackopt.flow.stations import ns_station_base_flow  # noqa: E402
 from mackopt.flow.steady import NewtonConfig, lu_factor, solve_base_flow  # noqa: E402
 
 
@@ -409,6 +416,84 @@ def _plot_frequencies(sw: dict, rs: dict, path: Path, name: str) -> None:
     plt.close(fig)
 
 
+def stage_llst_base(op, z, out: Path, args) -> dict:
+    """LLST on the discrete base flow vs the similarity LLST vs the NS response."""
+    ppath = out / f"pwall_F{args.F:g}.npz"
+    if not ppath.exists():
+        raise SystemExit(f"{ppath} is missing: run the 'growth' stage first")
+    pw = np.load(ppath)
+    x = op.mesh.x
+    t0 = time.perf_counter()
+    sb = ns_station_base_flow(op, op.full_state(z), x[(x > 0) & (x <= op.mesh.config.x_useful)])
+    # 2 delta0* steps: the continuation then passes the F/S synchronization (at 10 it is
+    # lost there on the discrete base flow; the branch upstream of it is then the other one)
+    xl = np.arange(max(300.0, args.x_range[0] - 400.0), 1900.0 + 1e-9, 2.0)
+    llst = {"similarity": llst_growth_rate(args.F, xl), "ns_base": llst_growth_rate(
+        args.F, xl, base_flow=sb)}  # fmt: skip
+    t_llst = time.perf_counter() - t0
+    useful = (x > 0) & (x <= 1910.2)
+    xs, ps = x[useful], pw["pw"][useful]
+    x_end = 1885.0  # the 25 delta0* window of the end amplitude stays in the useful domain
+    res = {"F": args.F, "t_llst_s": t_llst, "base_flow": sb.describe()}
+    e = sb.edge
+    pe = e[:, 2] * e[:, 1]
+    mach = np.array([sb.local_scales(R)[0] for R in sb.R])
+    sel = sb.x >= 300.0
+    res["edge"] = {"x_from": 300.0, "p_e": [float(pe[sel].min()), float(pe[sel].max())],
+                   "T_e": [float(e[sel, 1].min()), float(e[sel, 1].max())],
+                   "u_e": [float(e[sel, 0].min()), float(e[sel, 0].max())],
+                   "M_e": [float(mach[sel].min()), float(mach[sel].max())]}  # fmt: skip
+    log(f"edge state (x >= 300): p_e/p_inf {pe[sel].min():.4f}..{pe[sel].max():.4f}, T_e "
+        f"{e[sel, 1].min():.4f}..{e[sel, 1].max():.4f}, M_e {mach[sel].min():.4f}.."
+        f"{mach[sel].max():.4f}; LLST {t_llst:.1f} s")  # fmt: skip
+    for name, g in llst.items():
+        r = growth_compare(x, pw["pw"], args.F, args.x_range, args.windows, g)
+        report(f"p_wall vs LLST ({name})", r)
+        N = n_factors(g.x, g.sigma[None, :])[0]
+        pos = np.flatnonzero(np.nan_to_num(g.sigma, nan=-1.0) > 0)
+        x_i = float(g.x[pos[0]]) if pos.size else float("nan")
+        n_llst = float(np.interp(x_end, g.x, N))
+        n_ns = smoothed_log_amplitude(xs, ps, x_end, 25.0) - smoothed_log_amplitude(
+            xs, ps, x_i, 25.0)  # fmt: skip
+        r["branch_I"] = x_i
+        r["N_branch_I_to_end"] = {"x": [x_i, x_end], "llst": n_llst, "ns": n_ns}
+        log(f"  N from branch I (x = {x_i:.0f}) to {x_end:.0f}: LLST {n_llst:.3f}, NS "
+            f"{n_ns:.3f} ({n_ns / n_llst - 1:+.1%})")  # fmt: skip
+        r["llst"] = g.to_dict()
+        res[name] = r
+    (out / "llst_base.json").write_text(json.dumps(res, indent=1, default=float))
+    _plot_llst_base(res, sb, pe, out / "llst_base.png", op.mesh.config.name)
+    return res
+
+
+def _plot_llst_base(res: dict, sb, pe: np.ndarray, path: Path, name: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(2, 1, figsize=(8, 7), constrained_layout=True, sharex=True)
+    c = res["similarity"]["curves"]
+    ax[0].plot(c["x"], c["window100"], color="C0", label="NS response, slope over 100 delta0*")
+    ax[0].plot(c["x"], c["window25"], color="C0", lw=0.6, alpha=0.6, label="... over 25 delta0*")
+    for key, style, lab in (("similarity", "k--", "LLST, similarity profile"),
+                            ("ns_base", "r-", "LLST, discrete NS base flow")):  # fmt: skip
+        g = res[key]["llst"]
+        ax[0].plot(g["x"], g["sigma_per_delta0"], style, label=lab)
+    s = res["similarity"]["llst_sigma_max"]
+    ax[0].set_ylim(-0.8 * s, 1.4 * s)
+    ax[0].set_ylabel("-alpha_i [1/delta0*]")
+    ax[0].set_title(f"second mode at F = {res['F']:g}, mesh {name}")
+    ax[0].legend(fontsize=8)
+    ax[1].plot(sb.x, pe, label="p_e/p_inf")
+    ax[1].plot(sb.x, sb.edge[:, 1], label="T_e/T_inf")
+    ax[1].set_ylabel("edge state (3 delta99)")
+    ax[1].set_xlabel("x [delta0*]")
+    ax[1].legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--profile", default="default", help="mesh profile (coarse|default|paper)")
@@ -451,8 +536,18 @@ def main(argv=None) -> int:
             }
         if "sweep" in stages or "resolvent" in stages:
             summary |= stage_frequencies(op, z, A, out, args, "resolvent" in stages)
+    if "llst-base" in stages:
+        r = stage_llst_base(op, z, out, args)
+        summary["llst_base"] = {k: v for k, v in r.items() if k not in ("similarity", "ns_base")}
+        for k in ("similarity", "ns_base"):
+            summary["llst_base"][k] = {kk: vv for kk, vv in r[k].items()
+                                       if kk not in ("curves", "llst")}  # fmt: skip
     summary["peak_rss_gib"] = rss_gib()
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    spath = out / "summary.json"  # merged: each run adds its stages to the earlier ones
+    old = json.loads(spath.read_text()) if spath.exists() else {}
+    if old.get("mesh") == summary["mesh"]:
+        summary = old | summary
+    spath.write_text(json.dumps(summary, indent=1, default=float))
     log(f"done; results in {out}/")
     return 0
 

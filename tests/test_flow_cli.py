@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from mackopt.cli import main
@@ -133,3 +134,28 @@ def test_lst_map_writes_outputs(tmp_path, capsys):
     assert doc["branch_jumps"]["unresolved"] == 0
     assert 0.05 <= doc["F_max_N_at_end"] <= 0.5 and 0.05 <= doc["F_max_N_at_x867"] <= 0.5
     assert data["meta"]["bulk_viscosity"]["mu_b_over_mu"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_lst_map_on_a_base_flow_file(tmp_path, capsys):
+    """``--base-flow DIR``: the map on the stations of DIR/base.npz (here the similarity
+    state of the coarse mesh, written as 'mackopt flow base' writes it: the envelope must
+    then be the similarity map's), and a base flow of another case is refused by name."""
+    from mackopt.flow.mesh import Mesh, mesh_profile
+    from mackopt.flow.ns2d import NSOperator
+
+    op = NSOperator(Mesh.build(mesh_profile("coarse")))
+    bdir = tmp_path / "base"
+    bdir.mkdir()
+    np.savez(bdir / "base.npz", z=op.initial_guess(), Q=op.q_sim, profile="coarse",
+             case="paper", flow_case="paper")  # fmt: skip
+    common = ["--case", "paper", "--n-x", "6", "--n-F", "8", "--N", "48", "--jobs", "1", "--json"]
+    assert main(["lst-map", "--out", str(tmp_path / "a"), "--base-flow", str(bdir), *common]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["base_flow"]["stations"] == int(np.sum((op.mesh.x > 0) & (op.mesh.x <= 1910.2)))
+    assert main(["lst-map", "--out", str(tmp_path / "b"), *common]) == 0
+    ref = json.loads(capsys.readouterr().out)
+    assert ref["base_flow"] == "similarity"
+    assert doc["max_envelope_N"] == pytest.approx(ref["max_envelope_N"], rel=0.05)
+    np.savez(bdir / "base.npz", Q=op.q_sim, profile="coarse", case="paper", flow_case="other")
+    assert main(["lst-map", "--out", str(tmp_path / "c"), "--base-flow", str(bdir), *common]) == 2
+    assert "'other'" in capsys.readouterr().err

@@ -21,7 +21,9 @@ from mackopt.flow.growth import (
     windowed_growth_rate,
 )
 from mackopt.flow.mesh import Mesh, mesh_profile
+from mackopt.flow.nfactor import n_factors
 from mackopt.flow.ns2d import NSOperator
+from mackopt.flow.stations import ns_station_base_flow
 from mackopt.flow.steady import NewtonConfig, lu_factor, solve_base_flow
 
 F = 0.237
@@ -48,16 +50,22 @@ def test_llst_growth_rate_units():
 
 
 @pytest.fixture(scope="module")
-def default_response():
-    """Base flow, response to B_w at F and LLST rates on the default profile (computed once
-    for the slow tests of this module): x [delta0*], p_w(x), sigma_LLST(x) [1/delta0*]."""
+def default_flow():
+    """Base flow and response to B_w at F on the default profile (computed once for the slow
+    tests of this module): the operator, the base-flow unknowns, p_w at every wall point."""
     op = NSOperator(Mesh.build(mesh_profile("default")))
     bf = solve_base_flow(op, NewtonConfig(reuse_ratio=0.3))
     A = op.jacobian(bf.z)
     lu = lu_factor((1j * F * sp.identity(op.n, format="csc", dtype=complex) - A).tocsc())
     q = lu.solve(forcing_vector(op, PAPER_BW).astype(complex))
     del lu
-    pw = np.asarray(wall_pressure_jacobian(op, bf.z) @ q)
+    return op, bf.z, np.asarray(wall_pressure_jacobian(op, bf.z) @ q)
+
+
+@pytest.fixture(scope="module")
+def default_response(default_flow):
+    """x [delta0*], p_w(x), sigma_LLST(x) [1/delta0*] around X_RANGE."""
+    op, _z, pw = default_flow
     x = op.mesh.x
     m = (x >= X_RANGE[0] - 50.0) & (x <= X_RANGE[1] + 50.0)  # room for the smoothing windows
     xl = np.arange(800.0, 1910.0, 10.0)
@@ -97,3 +105,28 @@ def test_second_mode_amplification_matches_llst(default_response):
     m = (x >= X_RANGE[0]) & (x <= X_RANGE[1])
     n_llst = np.trapezoid(sig[m], x[m])
     assert abs(n_ns / n_llst - 1) <= 0.10, (n_ns, n_llst)
+
+
+@pytest.mark.slow
+def test_amplification_matches_llst_on_the_discrete_base_flow(default_flow):
+    """Second method on the same base flow: the LLST on the discrete base flow's own profiles
+    (:mod:`mackopt.flow.stations`: edge-normalized columns, local edge Mach and Reynolds
+    numbers) against the NS response, N from that LLST's branch I to x = 1885 within 5 %
+    (measured -1.4 %; against the similarity LLST the same N is -4.9 %: the discrete layer
+    carries the leading-edge/viscous-interaction pressure rise, p_e/p_inf 1.02-1.05, that
+    moves branch I from x = 1264 to 1298; docs/flow-ns.md finding 6)."""
+    op, z, pw = default_flow
+    x = op.mesh.x
+    sb = ns_station_base_flow(op, op.full_state(z), x[(x > 0) & (x <= op.mesh.config.x_useful)])
+    xl = np.arange(800.0, 1900.0 + 1e-9, 2.0)
+    g = llst_growth_rate(F, xl, base_flow=sb)
+    sig = np.nan_to_num(g.sigma, nan=-1.0)
+    x_i = float(xl[np.flatnonzero(sig > 0)[0]])
+    assert 1200.0 < x_i < 1400.0
+    x_end = 1885.0
+    n_llst = float(np.interp(x_end, xl, n_factors(xl, g.sigma[None, :])[0]))
+    u = (x > 0) & (x <= 1910.2)
+    n_ns = smoothed_log_amplitude(x[u], pw[u], x_end, 25.0) - smoothed_log_amplitude(
+        x[u], pw[u], x_i, 25.0
+    )
+    assert abs(n_ns / n_llst - 1) <= 0.05, (n_ns, n_llst, x_i)

@@ -17,6 +17,7 @@ import json
 import shlex
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -235,8 +236,35 @@ def add_lst_map(sub: Any) -> None:
     p.add_argument("--n-x", type=int, default=200, help="stations (default 200)")
     p.add_argument("--n-F", type=int, default=46, help="frequencies in [0.05, 0.5] (default 46)")
     p.add_argument("--N", type=int, default=80, help="Chebyshev intervals (default 80)")
+    p.add_argument(
+        "--base-flow", type=Path, metavar="DIR",
+        help="LLST on the computed Navier-Stokes base flow DIR/base.npz of 'mackopt flow base' "
+        "(its profile at every grid column, edge-normalized; default: the similarity solution)",
+    )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.set_defaults(handler=_lst_map)
+
+
+def _station_base_flow(path: Path, case):
+    """The stations of the base flow of ``mackopt flow base`` in ``path`` (DIR or file)."""
+    from .gas import FlowError
+    from .mesh import Mesh, mesh_profile
+    from .ns2d import NSOperator
+    from .stations import ns_station_base_flow
+
+    path = path / "base.npz" if path.is_dir() else path
+    if not path.exists():
+        raise FlowError(f"{path}: no base flow (run 'mackopt flow base --out DIR' first)")
+    with np.load(path) as d:
+        if "Q" not in d.files or "profile" not in d.files:
+            raise FlowError(f"{path} is not a base flow of 'mackopt flow base' (no Q/profile)")
+        flow_case = str(d["flow_case"]) if "flow_case" in d.files else str(d["case"])
+        if flow_case != case.name:
+            raise FlowError(f"{path} is a base flow of case {flow_case!r}, not {case.name!r}")
+        op = NSOperator(Mesh.build(mesh_profile(str(d["profile"]))), case)
+        Q = np.array(d["Q"])
+    x = op.mesh.x
+    return ns_station_base_flow(op, Q, x[(x > 0.0) & (x <= op.mesh.config.x_useful)])
 
 
 def _lst_map(args: argparse.Namespace) -> int:
@@ -254,13 +282,18 @@ def _lst_map(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else Path("results") / f"lst-map-{args.case}"
     out.mkdir(parents=True, exist_ok=True)
     cfg = MapConfig(n_x=args.n_x, n_F=args.n_F, N=args.N, workers=args.jobs)
-    gm = growth_map(case, cfg, log=lambda s: print(s, file=sys.stderr))
+    sb = None
+    if args.base_flow is not None:
+        sb = _station_base_flow(args.base_flow, case)
+        cfg = replace(cfg, x_range=(float(sb.x[0]), float(sb.x[-1])))
+    gm = growth_map(case, cfg, log=lambda s: print(s, file=sys.stderr), base_flow=sb)
     plot_stability_diagram(gm, out / "stability_diagram.png")
     plot_n_factors(gm, out / "n_factors.png")
     gm.to_json(out / "lst_map.json")
     env = gm.envelope()
     summary = {
         "case": case.name,
+        "base_flow": gm.meta["base_flow"],
         "out_dir": str(out),
         "files": ["stability_diagram.png", "n_factors.png", "lst_map.json"],
         "max_envelope_N": float(env.max()),

@@ -15,6 +15,8 @@ locally, a growing wave has ``alpha_i < 0`` and the **growth rate is -alpha_i > 
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from .baseflow import SimilarityBaseFlow
@@ -22,6 +24,7 @@ from .gas import FlowError
 from .lst import LSTConfig, LSTSolver, Mode
 from .modes import classify, discrete_modes
 from .nfactor import FlowCase, continuation, paper_case
+from .stations import StationBaseFlow, StationLSTSolver
 
 __all__ = [
     "log_growth_rate", "windowed_growth_rate", "smoothed_log_amplitude", "LLSTGrowth",
@@ -89,7 +92,7 @@ class LLSTGrowth:
 
 def llst_growth_rate(
     F: float, x: np.ndarray, case: FlowCase | None = None, N: int = 80,
-    x_seed: float = 1500.0, label: str = "second",
+    x_seed: float = 1500.0, label: str = "second", base_flow: StationBaseFlow | None = None,
 ) -> LLSTGrowth:  # fmt: skip
     """Growth rate ``sigma = -alpha_i Re_delta0*/R`` [1/delta0*] of the LLST Mack mode
     ``label`` at the frequency F (paper's F) at the stations ``x`` [delta0*].
@@ -98,13 +101,20 @@ def llst_growth_rate(
     most amplified discrete mode with that label; FlowError when there is none), then
     continued along x in both directions (:func:`mackopt.flow.nfactor.continuation`, whose
     secant predictor assumes equal steps: use uniformly spaced ``x``). Stations where the
-    branch is lost are NaN."""
+    branch is lost are NaN.
+
+    ``base_flow``: the LLST on a computed layer (a :class:`~mackopt.flow.stations.
+    StationBaseFlow`, e.g. of the Navier-Stokes base flow by :func:`~mackopt.flow.stations.
+    ns_station_base_flow`, whose stations span ``x``) instead of the similarity solution,
+    on the Chebyshev grid of the similarity solver (same y_max, y_half)."""
     case = case or paper_case()
     base = SimilarityBaseFlow(case.base_config())
     sc = case.scales(base)
-    solver = LSTSolver(
-        base, LSTConfig(N=N, wall_disturbance=case.wall_disturbance, lambda_mu=case.lambda_mu)
-    )
+    lcfg = LSTConfig(N=N, wall_disturbance=case.wall_disturbance, lambda_mu=case.lambda_mu)
+    solver = LSTSolver(base, lcfg)
+    if base_flow is not None:
+        lcfg = replace(lcfg, y_max=solver.y_max, y_half=solver.y_half)
+        solver = StationLSTSolver(base_flow, lcfg)
     x = np.asarray(x, dtype=float)
     if x.size < 2 or np.any(np.diff(x) <= 0):
         raise FlowError("x must be increasing with at least 2 stations")
@@ -122,6 +132,7 @@ def llst_growth_rate(
     modes: list[Mode | None] = down[:0:-1] + up
     alpha = np.array([m.alpha if m is not None else np.nan + 1j * np.nan for m in modes])
     c = np.array([m.c if m is not None else np.nan for m in modes])
-    labels = [classify(m, solver.mach, base.delta99) if m is not None else "lost" for m in modes]
+    d99 = solver.base.delta99
+    labels = [classify(m, solver.mach, d99) if m is not None else "lost" for m in modes]
     sigma = -alpha.imag * sc.re_delta0 / R
     return LLSTGrowth(F, x, R, alpha, c, labels, sigma)

@@ -107,7 +107,7 @@ def converged_in_n(
     if other is None:
         N2 = int(N_other or round(1.5 * solver.N))
         cfg = replace(solver.config, N=N2, y_max=solver.y_max, y_half=solver.y_half)
-        other = LSTSolver(solver.base, cfg)
+        other = type(solver)(solver.base, cfg)  # the same base flow (also a station one)
     radius = max(10.0 * rtol * abs(mode.alpha), 0.02 * abs(mode.alpha))
     try:
         if abs(np.imag(mode.omega)) == 0.0:  # spatial mode: Newton from the interpolated vector
@@ -149,7 +149,7 @@ def discrete_modes(
     out: list[Mode] = []
     cfg = replace(solver.config, N=int(round(1.5 * solver.N)), y_max=solver.y_max,
                   y_half=solver.y_half)  # fmt: skip
-    other = LSTSolver(solver.base, cfg)
+    other = type(solver)(solver.base, cfg)  # the same base flow (also a station one)
     omega = float(np.real(spectrum.fixed))
     for a, v in zip(spectrum.values, spectrum.vectors.T, strict=False):
         if np.real(a) <= 0:

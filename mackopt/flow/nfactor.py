@@ -8,11 +8,12 @@ the wave is amplified. ``N(F, x) = int_{x_I(F)}^{x} sigma dx`` from the first br
 crossing of that frequency (0 upstream of it, and everywhere for a frequency that is never
 amplified).
 
-The local problem depends on (R, omega) only (self-similar base flow), so a map is computed
-station by station: a seed mode is found from full spectra at a reference station, continued
-along x at the seed frequency, then each station (one task per station, in worker processes)
-continues it along F with step-size control (secant predictor, Newton corrector, a step is
-halved when the corrector lands off the predicted branch).
+The local problem depends on (R, omega) only (self-similar base flow; with a computed base
+flow, :class:`~mackopt.flow.stations.StationBaseFlow`, on the profile at R as well), so a
+map is computed station by station: a seed mode is found from full spectra at a reference
+station, continued along x at the seed frequency, then each station (one task per station,
+in worker processes) continues it along F with step-size control (secant predictor, Newton
+corrector, a step is halved when the corrector lands off the predicted branch).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from .baseflow import BaseFlowConfig, SimilarityBaseFlow
 from .gas import PAPER_DELTA0, FlowError, FreeStream, Scales, paper_freestream
 from .lst import STOKES, LSTConfig, LSTSolver, Mode, viscosity_convention
 from .modes import classify, discrete_modes
+from .stations import StationBaseFlow, StationLSTSolver
 
 __all__ = [
     "FlowCase",
@@ -367,27 +369,45 @@ def _drop_jumps(J, R, alpha, c, labels, re_delta0, k_ref: int) -> tuple[int, int
 # ---------------------------------------------------------------------------- map
 
 _WORKER: dict = {}
+_BASES: dict[str, StationBaseFlow] = {}
+"""Computed base flows known to this process, by token (a worker gets its map's one at start)."""
 
 
-def _solver_for(case: FlowCase, N: int) -> tuple[LSTSolver, Scales]:
-    key = (case, N)
+def _solver_for(
+    case: FlowCase, N: int, base_flow: StationBaseFlow | str | None = None
+) -> tuple[LSTSolver, Scales]:
+    """The process's LLST solver of ``case`` (on the similarity solution, or on the computed
+    ``base_flow``, given or by its token, on the similarity solver's Chebyshev grid)."""
+    if isinstance(base_flow, StationBaseFlow):
+        _BASES[base_flow.token] = base_flow
+        base_flow = base_flow.token
+    key = (case, N, base_flow)
     if key not in _WORKER:
         base = SimilarityBaseFlow(case.base_config())
         lcfg = LSTConfig(N=N, wall_disturbance=case.wall_disturbance, lambda_mu=case.lambda_mu)
+        solver = LSTSolver(base, lcfg)
+        if base_flow is not None:
+            if base_flow not in _BASES:
+                raise FlowError(f"base flow {base_flow} is not known to this process")
+            lcfg = replace(lcfg, y_max=solver.y_max, y_half=solver.y_half)
+            solver = StationLSTSolver(_BASES[base_flow], lcfg)
         _WORKER.clear()
-        _WORKER[key] = (LSTSolver(base, lcfg), case.scales(base))
+        _WORKER[key] = (solver, case.scales(base))
     return _WORKER[key]
 
 
-def _worker_init() -> None:
+def _worker_init(base_flow: StationBaseFlow | None = None) -> None:
     for v in _THREAD_VARS:
         os.environ[v] = "1"
+    if base_flow is not None:  # sent once per worker; the tasks carry its token
+        _BASES.clear()
+        _BASES[base_flow.token] = base_flow
 
 
 def _station_task(args: tuple) -> tuple[int, np.ndarray, np.ndarray, list[str]]:
     """Continue the seed along F at one station (runs in a worker process)."""
-    case, N, k, R, omegas, j0, alpha0, q0 = args
-    solver, _ = _solver_for(case, N)
+    (case, token), N, k, R, omegas, j0, alpha0, q0 = args
+    solver, _ = _solver_for(case, N, token)
     nF = len(omegas)
     alpha = np.full(nF, np.nan + 1j * np.nan)
     try:
@@ -423,8 +443,8 @@ def _repair_row_task(args: tuple) -> tuple[int, np.ndarray, np.ndarray, list[str
     neighbours: the mode at the last found point before a run of lost points is recomputed
     and continued (step-controlled Newton) through the run, so that a repaired row stays on
     the branch of its found points."""
-    case, N, i, R, omegas, alpha_row, labels = args
-    solver, _ = _solver_for(case, N)
+    (case, token), N, i, R, omegas, alpha_row, labels = args
+    solver, _ = _solver_for(case, N, token)
     alpha = np.array(alpha_row, dtype=complex)
     labels = list(labels)
     c = np.real(omegas) / np.real(alpha)
@@ -462,8 +482,8 @@ def _verify_row_task(args: tuple) -> tuple[int, list[int], list[int]]:
     along x to station k + 1 (step-controlled); the step is a branch jump when that lands on
     another eigenvalue than the map's at k + 1 (1e-6 relative), unverified when the
     continuation cannot bridge the step. Returns (row, jumps, unverified steps)."""
-    case, N, i, R, omegas, alpha_row, steps = args
-    solver, _ = _solver_for(case, N)
+    (case, token), N, i, R, omegas, alpha_row, steps = args
+    solver, _ = _solver_for(case, N, token)
     jumps, unverified = [], []
     for k in steps:
         a0, a1 = complex(alpha_row[k]), complex(alpha_row[k + 1])
@@ -496,11 +516,21 @@ def _find_seed(solver: LSTSolver, sc: Scales, x_ref: float, Fs: np.ndarray) -> t
     return best
 
 
-def growth_map(case: FlowCase, config: MapConfig | None = None, log=None) -> GrowthMap:
-    """Growth rates of the tracked Mack mode over (F, x) (see the module docstring)."""
+def growth_map(
+    case: FlowCase,
+    config: MapConfig | None = None,
+    log=None,
+    base_flow: StationBaseFlow | None = None,
+) -> GrowthMap:
+    """Growth rates of the tracked Mack mode over (F, x) (see the module docstring).
+
+    ``base_flow``: the map on a computed boundary layer (e.g. the Navier-Stokes base flow,
+    :func:`~mackopt.flow.stations.ns_station_base_flow`) instead of the similarity solution;
+    its stations must span the map's x range; R, F and alpha stay in the case's units."""
     config = config or MapConfig()
     t0 = time.perf_counter()
-    solver, sc = _solver_for(case, config.N)
+    solver, sc = _solver_for(case, config.N, base_flow)
+    spec = (case, None if base_flow is None else base_flow.token)
     xr = config.x_range or case.x_range
     F = np.linspace(config.F_min, config.F_max, config.n_F)
     x = np.linspace(xr[0], xr[1], config.n_x)
@@ -535,7 +565,7 @@ def growth_map(case: FlowCase, config: MapConfig | None = None, log=None) -> Gro
         if m is None:
             continue
         omegas = np.asarray(sc.omega(F, x[k]))
-        tasks.append((case, config.N, k, float(R[k]), omegas, j0, m.alpha, m.q))
+        tasks.append((spec, config.N, k, float(R[k]), omegas, j0, m.alpha, m.q))
     alpha = np.full((config.n_F, config.n_x), np.nan + 1j * np.nan)
     c = np.full((config.n_F, config.n_x), np.nan)
     labels = np.full((config.n_F, config.n_x), "lost", dtype=object)
@@ -553,7 +583,7 @@ def growth_map(case: FlowCase, config: MapConfig | None = None, log=None) -> Gro
         S = branch_jumps(x, R, alpha, sc.re_delta0)
         J = np.zeros_like(S)
         rows = [
-            (case, config.N, i, R, omega_grid[i], alpha[i], np.nonzero(S[i])[0].tolist())
+            (spec, config.N, i, R, omega_grid[i], alpha[i], np.nonzero(S[i])[0].tolist())
             for i in range(config.n_F) if S[i].any()
         ]  # fmt: skip
         unverified.clear()
@@ -565,7 +595,7 @@ def growth_map(case: FlowCase, config: MapConfig | None = None, log=None) -> Gro
 
     def repair(mapper, only: set[int] | None = None) -> None:
         rows = [
-            (case, config.N, i, R, omega_grid[i], alpha[i], list(labels[i]))
+            (spec, config.N, i, R, omega_grid[i], alpha[i], list(labels[i]))
             for i in range(config.n_F)
             if np.any(labels[i] == "lost") and (only is None or i in only)
         ]  # fmt: skip
@@ -622,7 +652,7 @@ def growth_map(case: FlowCase, config: MapConfig | None = None, log=None) -> Gro
             methods = mp.get_all_start_methods()
             ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
             with ProcessPoolExecutor(
-                config.workers, mp_context=ctx, initializer=_worker_init
+                config.workers, mp_context=ctx, initializer=_worker_init, initargs=(base_flow,)
             ) as pool:
                 run_all(lambda fn, it: pool.map(fn, it, chunksize=1))
         finally:
@@ -634,6 +664,7 @@ def growth_map(case: FlowCase, config: MapConfig | None = None, log=None) -> Gro
     t_map = time.perf_counter() - t1
     meta = {
         "case": case.name,
+        "base_flow": "similarity" if base_flow is None else base_flow.describe(),
         "mach": case.freestream.mach,
         "wall_disturbance": case.wall_disturbance,
         "bulk_viscosity": viscosity_convention(case.lambda_mu),
