@@ -132,3 +132,39 @@ def test_coarse_gain_curve(tmp_path):
         assert norm.energy(q) / norm.forcing_energy(f) == pytest.approx(r.gains[0] ** 2, rel=1e-8)
     assert np.all(g > 1.0)
     assert plot_gain_curve(F, g, tmp_path / "gain.png").exists()
+
+
+def test_resolvent_sweep_jobs_dask_and_resume_equal_resolvent_gain(lin, tmp_path):
+    """``run_resolvent_sweep``: in process, with 2 worker processes and on a Dask
+    LocalCluster, the gains of ``resolvent_gain`` at every frequency; an interrupted sweep
+    computes only what is missing; another norm in the same directory is an error."""
+    from mackopt.flow.resolvent_sweep import load_gains, run_resolvent_sweep
+
+    op, _, Q, A = lin
+    norm = chu_norm(op, Q, SUB)
+    omegas = [0.3, 0.1, 0.2]
+    ref = {w: resolvent_gain(A, norm, w, k=2).gains for w in omegas}
+    lines: list[str] = []
+    a = run_resolvent_sweep(A, norm, omegas, tmp_path / "a", k=2, log=lines.append)
+    assert a["omegas"] == sorted(omegas) and sorted(a["computed"]) == sorted(omegas)
+    assert sum("sigma_1 =" in s for s in lines) == 3
+    for w, g in zip(a["omegas"], a["gains"], strict=True):
+        assert np.allclose(g, ref[w], rtol=1e-9, atol=0)
+    b = run_resolvent_sweep(A, norm, omegas[:2], tmp_path / "b", k=2, jobs=2, log=None)
+    b = run_resolvent_sweep(A, norm, omegas, tmp_path / "b", k=2, jobs=2, log=None)
+    assert b["computed"] == [0.2] and sorted(b["skipped"]) == [0.1, 0.3]
+    assert not (tmp_path / "b" / "model.npz").exists()
+    assert np.allclose(b["gains"], a["gains"], rtol=1e-9, atol=0)
+    assert load_gains(tmp_path / "b")["omegas"] == a["omegas"]
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        c = run_resolvent_sweep(A, norm, omegas, tmp_path / "c", k=2, log=None,
+                                scheduler=cluster.scheduler_address)  # fmt: skip
+    assert np.allclose(c["gains"], a["gains"], rtol=1e-9, atol=0)
+    other = chu_norm(op, Q, SubDomain(0.0, 120.0, 0.0, 12.0))
+    with pytest.raises(FlowError, match="another model"):
+        run_resolvent_sweep(A, other, omegas, tmp_path / "a", k=2, log=None)
+    with pytest.raises(FlowError, match="k must lie"):
+        run_resolvent_sweep(A, norm, omegas, tmp_path / "d", k=0, log=None)

@@ -124,3 +124,25 @@ def test_cli_coarse_base_and_responses(capsys, tmp_path):
     assert doc["sweep"]["computed"] == [0.237]
     r = load_responses(tmp_path / "responses" / "responses.npz")
     assert r["T"].shape == (1, 12, 2) and r["outputs"][7] == "z6"
+
+
+def test_sweep_on_a_dask_local_cluster_equals_the_local_sweep(model, tmp_path):
+    """``scheduler``: the same frequencies as tasks on a Dask cluster (a LocalCluster started
+    here), the same files, resumed like a local sweep; an unreachable scheduler is named."""
+    distributed = pytest.importorskip("distributed")
+    local = load_responses(run_sweep(model, OMEGAS, tmp_path / "loc", log=None)["path"])
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        lines: list[str] = []
+        info = run_sweep(model, OMEGAS[:2], tmp_path / "d", log=lines.append,
+                         scheduler=cluster.scheduler_address)  # fmt: skip
+        assert sorted(info["computed"]) == sorted(OMEGAS[:2])
+        assert sum("omega =" in s for s in lines) == 2
+        info = run_sweep(model, OMEGAS, tmp_path / "d", log=None,
+                         scheduler=cluster.scheduler_address)  # fmt: skip
+        assert info["computed"] == [0.12] and sorted(info["skipped"]) == sorted(OMEGAS[:2])
+    got = load_responses(info["path"])
+    assert np.array_equal(got["T"], local["T"])
+    with pytest.raises(FlowError, match="cannot connect to the Dask scheduler"):
+        run_sweep(model, [0.3], tmp_path / "x", log=None, scheduler="tcp://127.0.0.1:9")

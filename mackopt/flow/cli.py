@@ -394,6 +394,9 @@ def add_flow(sub: Any) -> None:
     p.add_argument("--probes", type=int, default=0,
                    help="extra equispaced wall-pressure probes along x (default 0)")  # fmt: skip
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--scheduler", metavar="ADDR",
+                   help="responses, resolvent: run the frequencies on the Dask cluster of this "
+                   "scheduler (tcp://host:8786) instead of local processes")  # fmt: skip
     p.add_argument("--k", type=int, default=1,
                    help="resolvent: number of leading gains per frequency (default 1)")  # fmt: skip
     p.add_argument("--controller", type=Path, metavar="FILE",
@@ -532,7 +535,7 @@ def _flow(args: argparse.Namespace) -> int:
         if args.action == "impulse":
             return _flow_impulse(args, model, omegas, out, summary, log)
         info = run_sweep(model, omegas, out / "responses", jobs=args.jobs, log=log,
-                         fields=args.fields)  # fmt: skip
+                         fields=args.fields, scheduler=args.scheduler)  # fmt: skip
         doc = {"base": summary, "sweep": info, "outputs": model.outputs, "inputs": model.inputs}
     if args.json:
         json.dump(doc, sys.stdout, default=float)
@@ -700,10 +703,13 @@ def _plot_base(op, bf, ds, ds_sim, path: Path) -> None:
 
 
 def _flow_resolvent(args, op, z, omegas, out: Path, log) -> dict:
-    """``flow resolvent``: the ``--k`` leading gains at each frequency (one complex LU each),
-    progress on stderr, ``DIR/resolvent/resolvent.json`` and ``gain.png``."""
+    """``flow resolvent``: the ``--k`` leading gains at each frequency (one complex LU each;
+    ``--jobs`` processes or ``--scheduler``), resumable in ``DIR/resolvent/`` (one file per
+    frequency), progress on stderr, ``DIR/resolvent/resolvent.json`` and ``gain.png`` of every
+    frequency computed there."""
     from .gas import FlowError
-    from .resolvent import PAPER_SUBDOMAIN, chu_norm, plot_gain_curve, resolvent_gain
+    from .resolvent import PAPER_SUBDOMAIN, chu_norm, plot_gain_curve
+    from .resolvent_sweep import run_resolvent_sweep
 
     t0 = time.perf_counter()
     A = op.jacobian(z)
@@ -713,28 +719,25 @@ def _flow_resolvent(args, op, z, omegas, out: Path, log) -> dict:
         raise FlowError(f"--k {args.k} too large: the sub-domain has {m} forcing unknowns")
     log(f"resolvent: n = {op.n}, {m} forcing unknowns, {len(omegas)} frequencies, k = {args.k} "
         f"(Jacobian {time.perf_counter() - t0:.1f} s)")  # fmt: skip
-    rows = []
-    for i, w in enumerate(omegas):
-        r = resolvent_gain(A, norm, float(w), k=args.k)
-        rows.append(r)
-        log(f"  [{i + 1}/{len(omegas)}] F = {w:.6g}: sigma_1 = {r.gains[0]:.6g} (LU {r.t_lu:.1f} s,"
-            f" ARPACK {r.t_arpack:.1f} s, {r.n_apply} applications; elapsed "
-            f"{time.perf_counter() - t0:.1f} s)")  # fmt: skip
     res_dir = out / "resolvent"
-    res_dir.mkdir(parents=True, exist_ok=True)
-    gains = np.array([r.gains for r in rows])
-    plot_gain_curve(omegas, gains, res_dir / "gain.png",
-                    title=f"optimal resolvent gain ({args.case}, {args.profile})")  # fmt: skip
     sub = PAPER_SUBDOMAIN
+    desc = {"case": args.case, "flow_case": op.case.name, "profile": args.profile,
+            "subdomain": {"x": [sub.x_min, sub.x_max], "y": [sub.y_min, sub.y_max]}}  # fmt: skip
+    res = run_resolvent_sweep(A, norm, omegas, res_dir, k=args.k, jobs=args.jobs,
+                              scheduler=args.scheduler, log=log, meta=desc)  # fmt: skip
+    gains = np.array(res["gains"])
+    plot_gain_curve(res["omegas"], gains, res_dir / "gain.png",
+                    title=f"optimal resolvent gain ({args.case}, {args.profile})")  # fmt: skip
     doc = {
         "case": args.case, "profile": args.profile, "n": op.n, "forcing_unknowns": m,
-        "subdomain": {"x": [sub.x_min, sub.x_max], "y": [sub.y_min, sub.y_max]},
+        "subdomain": desc["subdomain"],
         "conventions": "omega = F in U_inf/delta0*; gains sigma_k = ||q||_E/||f||_F (Chu "
         "energy over momentum-forcing energy, docs/flow-ns.md); energy gain = sigma_1^2",
-        "omegas": [float(w) for w in omegas], "gains": gains.tolist(),
+        "omegas": res["omegas"], "gains": gains.tolist(),
         "energy_gain": (gains[:, 0] ** 2).tolist(),
-        "t_lu": [r.t_lu for r in rows], "t_arpack": [r.t_arpack for r in rows],
-        "n_apply": [r.n_apply for r in rows], "time_s": time.perf_counter() - t0,
+        "t_lu": res["t_lu"], "t_arpack": res["t_arpack"], "n_apply": res["n_apply"],
+        "computed": res["computed"], "skipped": res["skipped"],
+        "time_s": time.perf_counter() - t0,
         "out_dir": str(res_dir), "files": ["resolvent.json", "gain.png"],
     }  # fmt: skip
     (res_dir / "resolvent.json").write_text(json.dumps(doc, indent=1))

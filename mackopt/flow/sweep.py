@@ -39,10 +39,12 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
+from .._dask import dask_client, task_tag
 from .forcing import (
     PAPER_BU,
     PAPER_BW,
@@ -296,6 +298,31 @@ def _worker(model_path: str, omega: float, ordering: str, solver: str | None):
     return omega, T, Q, time.perf_counter() - t0
 
 
+def _dask_solve(data, omega: float, ordering: str, solver: str | None):
+    """One frequency as a Dask task (``data``: the scattered ``(A, B, C, F)``)."""
+    A, B, C, F = data
+    t0 = time.perf_counter()
+    T, Q = _solve(A, B, C, F, omega, ordering, solver)
+    return omega, T, Q, time.perf_counter() - t0
+
+
+def _dask_frequencies(model, F, todo, ordering, solver, scheduler, finish) -> None:
+    """The frequencies ``todo`` on a Dask cluster, ``finish(omega, T, Q, dt)`` per result."""
+    with dask_client(scheduler, FlowError) as (distributed, client):
+        data = client.scatter((model.A, model.B, model.C, F), broadcast=True, hash=False)
+        tag = task_tag()
+        futs = [
+            client.submit(_dask_solve, data, float(w), ordering, solver,
+                          key=f"mackopt-freq-{w:.12e}-{tag}", pure=False)
+            for w in todo
+        ]  # fmt: skip
+        try:
+            for fut in distributed.as_completed(futs):
+                finish(*fut.result())
+        finally:
+            client.cancel([f for f in futs if not f.done()])
+
+
 def _freq_name(omega: float, prefix: str = "w") -> str:
     return f"{prefix}_{omega:.12e}.npz"
 
@@ -347,9 +374,11 @@ def _prepare_fields(model: SweepModel, out: Path, fp: str) -> str:
     return ffp
 
 
-def _prepare(model: SweepModel, out: Path) -> str:
-    """Create ``out`` or check its fingerprint; returns the fingerprint."""
-    fp = model.fingerprint()
+def prepare_dir(out: Path, meta: dict) -> None:
+    """Create the sweep directory ``out`` (``meta.json`` from ``meta``, which holds the
+    ``fingerprint`` of the model) or check that it holds the same model (FlowError naming
+    both otherwise). Shared by the response and the resolvent sweeps."""
+    fp = meta["fingerprint"]
     out.mkdir(parents=True, exist_ok=True)
     (out / FREQ_DIR).mkdir(exist_ok=True)
     meta_path = out / META
@@ -359,17 +388,25 @@ def _prepare(model: SweepModel, out: Path) -> str:
             raise FlowError(
                 f"{out} holds a sweep of another model (case {old.get('case')!r}, profile "
                 f"{old.get('profile')!r}, fingerprint {str(old.get('fingerprint'))[:12]}); "
-                f"this one is case {model.case!r}, profile {model.profile!r}, fingerprint "
-                f"{fp[:12]}: use another --out directory or delete it"
+                f"this one is case {meta.get('case')!r}, profile {meta.get('profile')!r}, "
+                f"fingerprint {fp[:12]}: use another --out directory or delete it"
             )
     else:
-        meta_path.write_text(json.dumps(_meta(model, fp), indent=1))
+        meta_path.write_text(json.dumps(meta, indent=1))
+
+
+def _prepare(model: SweepModel, out: Path) -> str:
+    """Create ``out`` or check its fingerprint; returns the fingerprint."""
+    fp = model.fingerprint()
+    prepare_dir(out, _meta(model, fp))
     return fp
 
 
-def _done(out: Path, fp: str) -> dict[float, Path]:
+def done_files(out: Path, fp: str, prefix: str = "w") -> dict[float, Path]:
+    """``{omega: file}`` of the frequency files ``out/freq/<prefix>_*.npz`` (FlowError when
+    one belongs to another model)."""
     done = {}
-    for f in sorted((out / FREQ_DIR).glob("w_*.npz")):
+    for f in sorted((out / FREQ_DIR).glob(f"{prefix}_*.npz")):
         with np.load(f) as d:
             if str(d["fingerprint"]) != fp:
                 raise FlowError(f"{f} belongs to another model (fingerprint mismatch)")
@@ -395,14 +432,18 @@ def _has(done, w: float) -> bool:
 def run_sweep(
     model: SweepModel, omegas, out: str | Path, jobs: int = 1, *,
     log: Callable[[str], None] | None = print, ordering: str = "NATURAL",
-    solver: str | None = None, fields: bool = False,
+    solver: str | None = None, fields: bool = False, scheduler: Any = None,
 ) -> dict:  # fmt: skip
     """Sweep ``omegas`` into ``out`` (see the module doc), ``jobs`` worker processes (1: in
     this process), one log line per finished frequency; frequencies already in ``out`` are
-    skipped. ``fields``: also store the field responses ``F (i omega I - A)^-1 B`` of the
-    model's :class:`FieldMap` (``model.fields``), one ``freq/q_<omega>.npz`` per frequency
-    (complex128, ``n_x n_y n_vars n_in 16`` bytes: 2 MB per frequency on the coarse profile
-    with stride 1). Returns ``{"computed": [...], "skipped": [...], "time_s", "path"}`` with
+    skipped. ``scheduler``: a Dask scheduler address (``"tcp://host:8786"``) or a
+    ``distributed.Client``: the frequencies run as tasks on that cluster instead (the
+    matrices scattered once to every worker; the files are written here as the results
+    arrive, so an interrupted sweep resumes the same way). ``fields``: also store the field
+    responses ``F (i omega I - A)^-1 B`` of the model's :class:`FieldMap`
+    (``model.fields``), one ``freq/q_<omega>.npz`` per frequency (complex128, ``n_x n_y
+    n_vars n_in 16`` bytes: 2 MB per frequency on the coarse profile with stride 1).
+    Returns ``{"computed": [...], "skipped": [...], "time_s", "path"}`` with
     the path of the assembled ``responses.npz`` (and ``"fields"``: the path of
     ``fields.npz`` with ``fields``)."""
     if int(jobs) < 1:
@@ -416,7 +457,7 @@ def run_sweep(
         )
     fp = _prepare(model, out)
     ffp = _prepare_fields(model, out, fp) if fields else None
-    done = _done(out, fp)
+    done = done_files(out, fp)
     done_q = _done_fields(out, ffp) if fields else {}
     todo = [w for w in om if not _has(done, w) or (fields and not _has(done_q, w))]
     skipped = [float(w) for w in om if w not in todo]
@@ -448,7 +489,9 @@ def run_sweep(
     if todo:
         mpath = out / MODEL
         F = model.fields.F if fields else None
-        if int(jobs) == 1:
+        if scheduler is not None:
+            _dask_frequencies(model, F, todo, ordering, solver, scheduler, finish)
+        elif int(jobs) == 1:
             for w in todo:
                 t1 = time.perf_counter()
                 T, Q = _solve(model.A, model.B, model.C, F, float(w), ordering, solver)
@@ -476,7 +519,7 @@ def assemble(out: str | Path) -> Path:
     files stay where they are); returns the path of ``responses.npz``."""
     out = Path(out)
     meta = json.loads((out / META).read_text())
-    done = _done(out, meta["fingerprint"])
+    done = done_files(out, meta["fingerprint"])
     if not done:
         raise FlowError(f"no frequency responses in {out / FREQ_DIR}")
     om = np.array(sorted(done))

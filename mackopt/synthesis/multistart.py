@@ -47,6 +47,7 @@ from typing import Any
 import control
 import numpy as np
 
+from .._dask import dask_client, task_tag
 from . import _worker
 from .plant import ss_matrices
 from .requirements import SynthesisProblem
@@ -583,26 +584,15 @@ def _run_dask(
     scheduler: Any,
     sink: _Sink,
 ) -> None:
-    try:
-        import distributed
-    except ImportError as exc:
-        raise BatchError(
-            f"a Dask scheduler needs dask[distributed] (pip install 'mackopt[dask]'): {exc}"
-        ) from None
-    own = isinstance(scheduler, str)
-    if own:
-        try:
-            client = distributed.Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise BatchError(
-                f"cannot connect to the Dask scheduler at {scheduler}: {exc}"
-            ) from None
-    else:
-        client = scheduler
+    with dask_client(scheduler, BatchError) as (distributed, client):
+        _dask_starts(distributed, client, payload, fingerprint, tasks, seed, factory, sink)
+
+
+def _dask_starts(distributed, client, payload, fingerprint, tasks, seed, factory, sink) -> None:
     futures: dict[Any, _Task] = {}
     try:
         data = client.scatter(payload, broadcast=True, hash=False)
-        tag = os.urandom(4).hex()
+        tag = task_tag()
         for task in tasks:
             k, theta0, origin = task
             fut = client.submit(
@@ -636,8 +626,6 @@ def _run_dask(
         if pending:
             with contextlib.suppress(Exception):
                 client.cancel(pending)
-        if own:
-            client.close()
 
 
 # ---------------------------------------------------------------------------- entry point
