@@ -16,6 +16,11 @@ Stages (``--stages``, comma separated; each reads what the earlier ones saved in
   against the similarity LLST and the ``growth`` response (needs ``OUT/pwall_F*.npz``): the
   rates, N from each LLST's branch I to x = 1885, the edge state along x;
   ``OUT/llst_base.json``, ``OUT/llst_base.png``.
+* ``resolvent-growth``: the comparison of the paper's figure 3e itself, with the optimal
+  resolvent response at ``--F`` (``resolvent_gain``, Chu norm, paper sub-domain: the forcing
+  is optimal, not the compact B_w) instead of the B_w response: its wall pressure and
+  u'(y = 1.7) against both LLSTs; ``OUT/resolvent_growth.json``, ``resolvent_growth.png``,
+  ``OUT/resolvent_response_F*.npy``.
 * ``sweep``: ``|T_zw|`` (wall pressure at ``--x-end`` and at the paper's z6) over ``--sweep-F``
   (one complex LU each), ``OUT/sweep.json`` / ``sweep.png``.
 * ``resolvent``: optimal gain ``sigma_1`` (``resolvent_gain``, Chu norm, paper sub-domain)
@@ -267,7 +272,7 @@ def stage_growth(op, z, A, out: Path, args) -> dict:
     return res
 
 
-def plot_growth(res: dict, path: Path, name: str) -> None:
+def plot_growth(res: dict, path: Path, name: str, what: str = "B_w") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -290,7 +295,7 @@ def plot_growth(res: dict, path: Path, name: str) -> None:
         a.set_ylim(-0.8 * s, 1.6 * s)
         a.set_ylabel("-alpha_i [1/delta0*]")
         a.legend(fontsize=7, loc="lower right")
-    ax[0].set_title(f"response to B_w at F = {res['p_wall']['F']:g}, mesh {name}")
+    ax[0].set_title(f"response to {what} at F = {res['p_wall']['F']:g}, mesh {name}")
     ax[0].legend()
     ax[2].set_xlim(max(0.0, res["p_wall"]["x_range"][0] - 400), 1910.2)
     ax[2].set_xlabel("x [delta0*]")
@@ -416,6 +421,53 @@ def _plot_frequencies(sw: dict, rs: dict, path: Path, name: str) -> None:
     plt.close(fig)
 
 
+def _llst_pair(op, z, args, sb=None) -> dict:
+    """The second mode at ``--F`` by the similarity LLST and by the LLST on the discrete base
+    flow (stations ``sb``, default: every column), in 2 delta0* steps: the continuation then
+    passes the F/S synchronization (at 10 it is lost there on the discrete base flow; the
+    branch upstream of it is then the other one)."""
+    x = op.mesh.x
+    if sb is None:
+        sb = ns_station_base_flow(op, op.full_state(z), x[(x > 0) & (x <= op.mesh.config.x_useful)])
+    xl = np.arange(max(300.0, args.x_range[0] - 400.0), 1900.0 + 1e-9, 2.0)
+    return {"similarity": llst_growth_rate(args.F, xl), "ns_base": llst_growth_rate(
+        args.F, xl, base_flow=sb)}  # fmt: skip
+
+
+def stage_resolvent_growth(op, z, A, out: Path, args) -> dict:
+    """Growth of the optimal resolvent response at --F against both LLSTs (figure 3e)."""
+    from mackopt.flow.resolvent import chu_norm, resolvent_gain
+
+    qpath = out / f"resolvent_response_F{args.F:g}.npy"
+    res: dict = {"F": args.F}
+    if qpath.exists():
+        q = np.load(qpath)
+        log(f"resolvent response read from {qpath}")
+    else:
+        lu, t_lu = complex_lu(A, args.F)
+        r = resolvent_gain(A, chu_norm(op, op.full_state(z)), args.F, k=1, lu=lu)
+        del lu
+        q = r.responses[:, 0]
+        np.save(qpath, q)
+        res |= {"sigma_1": float(r.gains[0]), "t_lu_s": t_lu, "t_arpack_s": r.t_arpack}
+        log(f"resolvent at F = {args.F}: sigma_1 = {r.gains[0]:.6g} (LU {t_lu:.1f} s, "
+            f"ARPACK {r.t_arpack:.1f} s)")  # fmt: skip
+    x = op.mesh.x
+    signals = {"p_wall": np.asarray(wall_pressure_jacobian(op, z) @ q),
+               "u_y1.7": u_at_height(op, z, q, 1.7)}  # fmt: skip
+    for name, g in _llst_pair(op, z, args).items():
+        res[name] = {}
+        for tag, sgn in signals.items():
+            r = growth_compare(x, sgn, args.F, args.x_range, args.windows, g)
+            report(f"resolvent response {tag} vs LLST ({name})", r)
+            res[name][tag] = r
+    (out / "resolvent_growth.json").write_text(json.dumps(res, indent=1, default=float))
+    plot_growth(res["similarity"], out / "resolvent_growth.png", op.mesh.config.name,
+                what="the optimal resolvent forcing")  # fmt: skip
+    res["peak_rss_gib"] = rss_gib()
+    return res
+
+
 def stage_llst_base(op, z, out: Path, args) -> dict:
     """LLST on the discrete base flow vs the similarity LLST vs the NS response."""
     ppath = out / f"pwall_F{args.F:g}.npz"
@@ -425,11 +477,7 @@ def stage_llst_base(op, z, out: Path, args) -> dict:
     x = op.mesh.x
     t0 = time.perf_counter()
     sb = ns_station_base_flow(op, op.full_state(z), x[(x > 0) & (x <= op.mesh.config.x_useful)])
-    # 2 delta0* steps: the continuation then passes the F/S synchronization (at 10 it is
-    # lost there on the discrete base flow; the branch upstream of it is then the other one)
-    xl = np.arange(max(300.0, args.x_range[0] - 400.0), 1900.0 + 1e-9, 2.0)
-    llst = {"similarity": llst_growth_rate(args.F, xl), "ns_base": llst_growth_rate(
-        args.F, xl, base_flow=sb)}  # fmt: skip
+    llst = _llst_pair(op, z, args, sb)
     t_llst = time.perf_counter() - t0
     useful = (x > 0) & (x <= 1910.2)
     xs, ps = x[useful], pw["pw"][useful]
@@ -524,7 +572,7 @@ def main(argv=None) -> int:
     op = NSOperator(Mesh.build(cfg), config=ns)
     z, base = stage_base(op, out, mesh_key(cfg, ns))
     summary = {"mesh": mesh_key(cfg, ns) | {"name": cfg.name, "n": op.n}, "base": base}
-    if any(s in stages for s in ("growth", "sweep", "resolvent")):
+    if any(s in stages for s in ("growth", "sweep", "resolvent", "resolvent-growth")):
         t0 = time.perf_counter()
         A = op.jacobian(z)
         log(f"Jacobian at the base flow: nnz {A.nnz:.3e}, {time.perf_counter() - t0:.1f} s")
@@ -534,6 +582,13 @@ def main(argv=None) -> int:
                 tag: {k: v for k, v in g[tag].items() if k != "curves"}
                 for tag in ("p_wall", "u_y1.7")
             }
+        if "resolvent-growth" in stages:
+            r = stage_resolvent_growth(op, z, A, out, args)
+            summary["resolvent_growth"] = {
+                name: {tag: {k: v for k, v in d.items() if k != "curves"}
+                       for tag, d in r[name].items()}
+                for name in ("similarity", "ns_base")
+            } | {k: v for k, v in r.items() if k not in ("similarity", "ns_base")}  # fmt: skip
         if "sweep" in stages or "resolvent" in stages:
             summary |= stage_frequencies(op, z, A, out, args, "resolvent" in stages)
     if "llst-base" in stages:
