@@ -23,8 +23,13 @@ from mackopt.flow.growth import (
 from mackopt.flow.mesh import Mesh, mesh_profile
 from mackopt.flow.nfactor import n_factors
 from mackopt.flow.ns2d import NSOperator
-from mackopt.flow.stations import ns_station_base_flow
-from mackopt.flow.steady import NewtonConfig, lu_factor, solve_base_flow
+from mackopt.flow.stations import edge_similarity_delta_star, ns_station_base_flow
+from mackopt.flow.steady import (
+    NewtonConfig,
+    displacement_thickness,
+    lu_factor,
+    solve_base_flow,
+)
 
 F = 0.237
 X_RANGE = (1200.0, 1730.0)
@@ -130,3 +135,18 @@ def test_amplification_matches_llst_on_the_discrete_base_flow(default_flow):
         x[u], pw[u], x_i, 25.0
     )
     assert abs(n_ns / n_llst - 1) <= 0.05, (n_ns, n_llst, x_i)
+
+
+@pytest.mark.slow
+def test_displacement_thickness_matches_the_similarity_layer_of_the_edge_state(default_flow):
+    """Issue 5's base-flow check on the default profile: delta* within 2 % of the similarity
+    solution for x in [300, 1910.2], the similarity layer taken at the computed layer's own
+    edge state (``edge_similarity_delta_star``: the leading-edge/viscous-interaction pressure
+    rise raises the edge Reynolds number by 0.3-0.8 %). Measured: max -1.60 % (x = 573), mean
+    -0.33 %; against the free-stream similarity layer max -2.20 % (x = 325), mean -0.79 %."""
+    op, z, _pw = default_flow
+    Q = op.full_state(z)
+    x = op.mesh.x
+    m = (x >= 300.0) & (x <= op.mesh.config.x_useful)
+    err = displacement_thickness(op, Q)[m] / edge_similarity_delta_star(op, Q)[m] - 1.0
+    assert np.abs(err).max() <= 0.02, (err.min(), err.max())

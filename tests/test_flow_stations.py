@@ -26,6 +26,8 @@ from mackopt.flow.stations import (
     StationBaseFlow,
     StationLSTSolver,
     TabulatedProfile,
+    edge_similarity_delta_star,
+    edge_states,
     ns_station_base_flow,
 )
 
@@ -158,3 +160,17 @@ def test_growth_map_on_the_sampled_similarity_state_equals_the_similarity_map():
     assert np.array_equal(np.isfinite(got.alpha), ok)
     assert np.allclose(got.alpha[ok], ref.alpha[ok], rtol=1e-4, atol=0)
     assert np.abs(got.sigma[ok] - ref.sigma[ok]).max() < 0.01 * np.abs(ref.sigma[ok]).max()
+
+
+def test_edge_similarity_delta_star():
+    """On the similarity state the edge is the free stream (k = 1): the plain similarity
+    delta*; with the density raised by 2 % everywhere (same u, T) the edge Reynolds number
+    is 2 % higher, so L*_e and the similarity delta* are smaller by sqrt(1.02)."""
+    op = NSOperator(Mesh.build(MeshConfig("edge", nx=48, nx_sponge=2, ny=64, dy_wall=0.03)))
+    plain = op.base.delta_star * np.asarray(op.scales.lstar(op.mesh.x))
+    e = edge_states(op, op.q_sim)
+    assert np.allclose(e, 1.0, atol=1e-9)
+    assert np.allclose(edge_similarity_delta_star(op, op.q_sim)[1:], plain[1:], rtol=1e-9)
+    Q = op.q_sim * 1.02  # conservative variables: rho, rho u, rho v, rho E all scale
+    assert np.allclose(edge_states(op, Q)[1:, 2], 1.02, rtol=1e-9)
+    assert np.allclose(edge_similarity_delta_star(op, Q)[1:], plain[1:] / np.sqrt(1.02), rtol=1e-9)

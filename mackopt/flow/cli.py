@@ -548,7 +548,9 @@ def _flow(args: argparse.Namespace) -> int:
         print(f"base flow ({case.name}, {args.profile}): max|N| = {summary['residual_max']:.2e} "
               f"after {summary['newton_steps']} steps; T_w/T_inf {summary['Tw_range'][0]:.4f}.."
               f"{summary['Tw_range'][1]:.4f} (similarity {summary['Tw_similarity']:.4f}), "
-              f"delta* error {summary['delta_star_err_max']:+.2%} (max |.|, x >= 300); "
+              f"delta* error {summary['delta_star_err_max']:+.2%} (max |.|, x >= 300; "
+              f"{summary['delta_star_err_edge_max']:+.2%} against the similarity layer of the "
+              f"local edge state); "
               f"files in {out}/")  # fmt: skip
     else:
         print(f"responses ({case.name}, {args.profile}): {len(omegas)} frequencies, "
@@ -640,6 +642,7 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
             json.loads((out / "base.json").read_text()) if (out / "base.json").exists() else {}
         )
         return op, z, summary
+    from .stations import edge_similarity_delta_star
     from .steady import NewtonConfig, solve_base_flow
 
     t0 = time.perf_counter()
@@ -667,6 +670,7 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
     )  # fmt: skip
     sel = (x >= 300.0) & (x <= op.mesh.config.x_useful)
     err = ds[sel] / ds_sim[sel] - 1.0
+    err_e = ds[sel] / edge_similarity_delta_star(op, bf.Q)[sel] - 1.0
     summary = {
         "case": args.case, "flow_case": op.case.name, "mach": op.mach, "Re_delta0": op.Re,
         "x0": op.scales.x0, "profile": args.profile, "n": op.n, "shape": [op.nx, op.ny],
@@ -676,6 +680,8 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
         "Tw_err_max": float(np.abs(tw[sel] / op.base.Tw_Te - 1.0).max()),
         "delta_star_err_max": float(err[np.argmax(np.abs(err))]),
         "delta_star_err_mean": float(err.mean()),
+        "delta_star_err_edge_max": float(err_e[np.argmax(np.abs(err_e))]),
+        "delta_star_err_edge_mean": float(err_e.mean()),
         "time_s": time.perf_counter() - t0, "files": ["base.npz", "base.json", "base_flow.png"],
     }  # fmt: skip
     (out / "base.json").write_text(json.dumps(summary, indent=1))

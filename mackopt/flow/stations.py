@@ -40,6 +40,8 @@ __all__ = [
     "StationBaseFlow",
     "StationLSTSolver",
     "TabulatedProfile",
+    "edge_states",
+    "edge_similarity_delta_star",
     "ns_station_base_flow",
 ]
 
@@ -251,6 +253,44 @@ class StationLSTSolver(LSTSolver):
         return ops
 
 
+def edge_states(op, Q: np.ndarray, cols=None, edge_factor: float = 3.0) -> np.ndarray:
+    """Edge state ``(u_e, T_e, rho_e)`` [free-stream units] of the full state ``Q`` (nx, ny,
+    4) at the grid columns ``cols`` (default: all): the state at ``edge_factor`` times the
+    similarity delta99 of the column (linear in y), the edge of :func:`ns_station_base_flow`
+    and of :func:`mackopt.flow.steady.displacement_thickness`."""
+    Q = np.asarray(Q, dtype=float)
+    if Q.shape != (op.nx, op.ny, 4):
+        raise FlowError(f"Q must have the shape (nx, ny, 4) = {(op.nx, op.ny, 4)}, got {Q.shape}")
+    cols = np.arange(op.nx) if cols is None else np.asarray(cols, dtype=int)
+    xg, yg = op.mesh.x, op.mesh.y
+    y_edge = edge_factor * op.base.delta99 * np.asarray(op.scales.lstar(xg[cols]))
+    if np.any(y_edge > yg[-1]):
+        raise FlowError(f"the edge height {y_edge.max():g} delta0* is above the top {yg[-1]:g}")
+    out = np.empty((cols.size, 3))
+    for n, (i, ye) in enumerate(zip(cols, y_edge, strict=True)):
+        pr = op.primitives(Q[i])
+        out[n] = [float(np.interp(ye, yg, pr[v])) for v in ("u", "T", "rho")]
+    return out
+
+
+def _k(edge: np.ndarray, s_ref: float) -> np.ndarray:
+    """``k = L*/L*_e = sqrt(rho_e u_e/mu_e)`` per row of ``edge`` (u_e, T_e, rho_e)."""
+    mu_e = sutherland_nd(edge[:, 1], s_ref)[0]
+    return np.sqrt(edge[:, 2] * edge[:, 0] / mu_e)
+
+
+def edge_similarity_delta_star(op, Q: np.ndarray, edge_factor: float = 3.0) -> np.ndarray:
+    """The similarity displacement thickness [delta0*] at every grid column for the layer's
+    own edge state (:func:`edge_states`): ``(delta*/L*) L*_e = (delta*/L*) L*/k``. Against
+    it, a computed layer is compared with the similarity solution of its local edge
+    conditions (the leading-edge and viscous-interaction pressure rise of a flat-plate
+    computation changes the edge Reynolds number by a few per mil); with the edge at the
+    free stream (k = 1) it is the plain similarity value."""
+    cfg = op.case.base_config()
+    k = _k(edge_states(op, Q, edge_factor=edge_factor), cfg.gas.S / cfg.Te)
+    return op.base.delta_star * np.asarray(op.scales.lstar(op.mesh.x)) / k
+
+
 def ns_station_base_flow(
     op, Q: np.ndarray, x: Sequence[float], edge_factor: float = 3.0
 ) -> StationBaseFlow:
@@ -259,35 +299,28 @@ def ns_station_base_flow(
 
     ``op``: the :class:`~mackopt.flow.ns2d.NSOperator` of the mesh, ``Q``: its full state
     (nx, ny, 4), e.g. ``op.full_state(z)`` of a Newton solution. At each station the edge
-    is the state at ``edge_factor`` times the similarity delta99; the profile is normalized
-    by it and its wall distances are in the station's own ``L*_e`` (reference: the case's
-    free stream, whose R, omega and L* the LLST then uses, as the similarity LLST)."""
+    is the state at ``edge_factor`` times the similarity delta99 (:func:`edge_states`); the
+    profile is normalized by it and its wall distances are in the station's own ``L*_e``
+    (reference: the case's free stream, whose R, omega and L* the LLST then uses, as the
+    similarity LLST)."""
     Q = np.asarray(Q, dtype=float)
-    if Q.shape != (op.nx, op.ny, 4):
-        raise FlowError(f"Q must have the shape (nx, ny, 4) = {(op.nx, op.ny, 4)}, got {Q.shape}")
     xg, yg = op.mesh.x, op.mesh.y
     cols = sorted({int(np.argmin(np.abs(xg - float(xi)))) for xi in np.atleast_1d(x)})
     cols = [i for i in cols if xg[i] > 0.0]  # the inlet column is the prescribed state
     if not cols:
         raise FlowError("no stations downstream of the inlet")
+    edge = edge_states(op, Q, cols, edge_factor)
     cfg = op.case.base_config()
     s_ref = cfg.gas.S / cfg.Te
+    k = _k(edge, s_ref)
     lstar = np.asarray(op.scales.lstar(xg[cols]))
-    stations, edge = [], []
-    for i, L in zip(cols, lstar, strict=True):
+    y_edge = edge_factor * op.base.delta99 * lstar
+    stations = []
+    for n, i in enumerate(cols):
         pr = op.primitives(Q[i])
-        y_edge = edge_factor * op.base.delta99 * L
-        if y_edge > yg[-1]:
-            raise FlowError(f"the edge height {y_edge:g} delta0* at x = {xg[i]:g} is above the top")
-        u_e, T_e, rho_e = (float(np.interp(y_edge, yg, pr[n])) for n in ("u", "T", "rho"))
-        mu_e = float(sutherland_nd(np.array(T_e), s_ref)[0])
-        k = np.sqrt(rho_e * u_e / mu_e)
-        keep = yg <= 2.0 * y_edge
-        stations.append(
-            TabulatedProfile(
-                yg[keep] * k / L, pr["u"][keep] / u_e, pr["T"][keep] / T_e, s_ref / T_e
-            )
-        )
-        edge.append((u_e, T_e, rho_e))
+        u_e, T_e, _ = edge[n]
+        keep = yg <= 2.0 * y_edge[n]
+        stations.append(TabulatedProfile(yg[keep] * k[n] / lstar[n], pr["u"][keep] / u_e,
+                                         pr["T"][keep] / T_e, s_ref / T_e))  # fmt: skip
     R = np.asarray(op.scales.R(xg[cols]))
-    return StationBaseFlow(R, stations, cfg, edge=np.array(edge), x=xg[cols])
+    return StationBaseFlow(R, stations, cfg, edge=edge, x=xg[cols])
