@@ -4,6 +4,10 @@ linearized Navier-Stokes model (docs/paper-comparison.md):
     mackopt flow impulse --profile default --dt 2 --samples 1600 --probes 60
     python models/make_mack45.py results/flow-paper-default
 
+(The shipped files were made when ``default`` had 16 outlet-sponge cells, n = 388 416; since
+session 9 it has 32, n = 396 032, which removes a reflection at the outlet: docs/flow-ns.md
+finding 4. The same commands on the current default make the next version of the files.)
+
 ROM sets (mack45_feedback.npz, mack45_feedforward.npz): `mackopt ident` of the run's
 DATA files (data-feedback.npz: y = y_fb; data-feedforward.npz: y = y_ff; z1..z6; bilinear
 Crank-Nicolson sequences, identified exactly with ERA + the Tustin inverse) with the options

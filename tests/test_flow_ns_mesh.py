@@ -36,21 +36,21 @@ def test_profiles_extent_and_cells(name):
 
 
 def test_default_profile_resolves_the_second_mode():
-    """800 + 16 x 120 cells, dx = 2.39 (~10 points per second-mode wavelength at F = 0.237),
+    """800 + 32 x 120 cells, dx = 2.39 (~10 points per second-mode wavelength at F = 0.237),
     dy = 0.25 between y = 2.8 and 16 (docs/flow-ns.md, "Physics validation")."""
     cfg = PROFILES["default"]
-    assert (cfg.nx, cfg.nx_sponge, cfg.ny) == (800, 16, 120)
+    assert (cfg.nx, cfg.nx_sponge, cfg.ny) == (800, 32, 120)
     assert cfg.dx == pytest.approx(2.38775, rel=1e-5)
     m = Mesh.build(cfg)
     dy = np.diff(m.y)
     inner = (m.y[:-1] >= 3.0) & (m.y[1:] <= 16.0)
     assert np.allclose(dy[inner], 0.25)
-    assert 4 * (m.shape[0] - 1) * (m.shape[1] - 2) == 388_416  # unknowns
+    assert 4 * (m.shape[0] - 1) * (m.shape[1] - 2) == 396_032  # unknowns
 
 
 def test_paper_profile_is_3200_by_220():
     cfg = PROFILES["paper"]
-    assert (cfg.nx, cfg.ny, cfg.nx_sponge) == (3200, 220, 30)
+    assert (cfg.nx, cfg.ny, cfg.nx_sponge) == (3200, 220, 64)
     m = Mesh.build(cfg)
     dy = np.diff(m.y)
     # at least twice default's resolution where the second mode peaks (y ~ 9-11)
@@ -106,3 +106,16 @@ def test_capped_y_mesh_must_fit():
         Mesh.build(MeshConfig("c", nx=100, nx_sponge=5, ny=40, dy_wall=0.03, dy_max=0.1))
     with pytest.raises(FlowError, match="capped y mesh"):
         MeshConfig("c", nx=100, nx_sponge=5, ny=120, dy_wall=0.03, dy_max=0.01)
+
+
+@pytest.mark.parametrize("name", ["default", "paper"])
+def test_outlet_sponge_cells_grow_slowly(name):
+    """The profiles that resolve the second mode stretch the outlet sponge by at most 2.5 %
+    per cell and keep >= 6 cells per second-mode wavelength (2 pi/0.262 = 24 delta0*) at
+    the outlet: with 16 cells (11 % per cell, 2 cells per wavelength at the end) the default
+    profile reflected the mode into a grid-scale wave (docs/flow-ns.md, finding 4)."""
+    cfg = PROFILES[name]
+    w = np.diff(Mesh.build(cfg).x)[cfg.nx :]
+    assert w.sum() == pytest.approx(cfg.sponge_length, rel=1e-9)
+    assert (w[1:] / w[:-1]).max() <= 1.025
+    assert w.max() <= 24.0 / 6

@@ -1,10 +1,11 @@
 """Physics of the linearized Navier-Stokes model (issue 5, paper figure 3e; VALIDATION.md
 section 4 "Other figures"): the local growth rate ``-alpha~_i = d/dx ln|p_w|`` of the
-response to B_w at F = 0.237 against the LLST second-mode rate over x in [1200, 1730].
+responses to B_w and to the optimal resolvent forcing at F = 0.237 against the LLST
+second-mode rate, the discrete base flow's delta*.
 
-Slow (Newton base flow, one complex LU of 3.9e5 unknowns: ~8-10 min, ~9.1 GiB peak on the
-default profile); deselected in CI. See docs/flow-ns.md, "Physics validation (second Mack
-mode)", for the measured numbers.
+Slow (Newton base flow, one complex LU of 4.0e5 unknowns and the optimal gain by ARPACK on
+it: ~15 min, ~9.6 GiB peak on the default profile); deselected in CI. See docs/flow-ns.md,
+"Physics validation (second Mack mode)", for the measured numbers.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from mackopt.flow.growth import (
 from mackopt.flow.mesh import Mesh, mesh_profile
 from mackopt.flow.nfactor import n_factors
 from mackopt.flow.ns2d import NSOperator
+from mackopt.flow.resolvent import chu_norm, resolvent_gain
 from mackopt.flow.stations import edge_similarity_delta_star, ns_station_base_flow
 from mackopt.flow.steady import (
     NewtonConfig,
@@ -56,21 +58,24 @@ def test_llst_growth_rate_units():
 
 @pytest.fixture(scope="module")
 def default_flow():
-    """Base flow and response to B_w at F on the default profile (computed once for the slow
-    tests of this module): the operator, the base-flow unknowns, p_w at every wall point."""
+    """Base flow and responses at F on the default profile (computed once for the slow tests
+    of this module): the operator, the base-flow unknowns, p_w of the response to B_w at
+    every wall point, and the optimal resolvent response (unknown vector; Chu norm on the
+    paper's sub-domain, the same LU)."""
     op = NSOperator(Mesh.build(mesh_profile("default")))
     bf = solve_base_flow(op, NewtonConfig(reuse_ratio=0.3))
     A = op.jacobian(bf.z)
     lu = lu_factor((1j * F * sp.identity(op.n, format="csc", dtype=complex) - A).tocsc())
     q = lu.solve(forcing_vector(op, PAPER_BW).astype(complex))
+    res = resolvent_gain(A, chu_norm(op, bf.Q), F, k=1, lu=lu)
     del lu
-    return op, bf.z, np.asarray(wall_pressure_jacobian(op, bf.z) @ q)
+    return op, bf.z, np.asarray(wall_pressure_jacobian(op, bf.z) @ q), res.responses[:, 0]
 
 
 @pytest.fixture(scope="module")
 def default_response(default_flow):
     """x [delta0*], p_w(x), sigma_LLST(x) [1/delta0*] around X_RANGE."""
-    op, _z, pw = default_flow
+    op, _z, pw, _q = default_flow
     x = op.mesh.x
     m = (x >= X_RANGE[0] - 50.0) & (x <= X_RANGE[1] + 50.0)  # room for the smoothing windows
     xl = np.arange(800.0, 1910.0, 10.0)
@@ -82,8 +87,9 @@ def default_response(default_flow):
 @pytest.mark.xfail(
     strict=True,
     reason="measured miss (docs/flow-ns.md, 'Physics validation (second Mack mode)'): on the "
-    "default profile the local NS rate rises ~100 delta0* later than LLST (max |diff| 0.63 "
-    "of the largest LLST rate, window 25 delta0*)",
+    "default profile the local rate of the B_w response rises ~100 delta0* later than LLST "
+    "(max |diff| 0.59 of the largest LLST rate, window 25 delta0*): receptivity and "
+    "non-parallel growth near branch I and the discrete layer's own branch I (findings 5-7)",
 )
 def test_local_second_mode_growth_matches_llst(default_response):
     """Issue 5: -alpha~_i = d/dx ln|p_w| within 10 % of LLST over x in [1200, 1730]. The
@@ -102,7 +108,7 @@ def test_local_second_mode_growth_matches_llst(default_response):
 def test_second_mode_amplification_matches_llst(default_response):
     """The integral form of the same check: ln|p_w(1730)/p_w(1200)| (the NS N-factor over
     the interval; ln|p_w| at the ends smoothed over one wavelength, 25 delta0*) within 10 %
-    of int sigma_LLST dx (measured 1.975 vs 2.049)."""
+    of int sigma_LLST dx (measured 1.982 vs 2.049; 1.975 with the former 16 sponge cells)."""
     x, pw, sig = default_response
     n_ns = smoothed_log_amplitude(x, pw, X_RANGE[1], 25.0) - smoothed_log_amplitude(
         x, pw, X_RANGE[0], 25.0
@@ -117,10 +123,10 @@ def test_amplification_matches_llst_on_the_discrete_base_flow(default_flow):
     """Second method on the same base flow: the LLST on the discrete base flow's own profiles
     (:mod:`mackopt.flow.stations`: edge-normalized columns, local edge Mach and Reynolds
     numbers) against the NS response, N from that LLST's branch I to x = 1885 within 5 %
-    (measured -1.4 %; against the similarity LLST the same N is -4.9 %: the discrete layer
+    (measured -1.1 %; against the similarity LLST the same N is -4.6 %: the discrete layer
     carries the leading-edge/viscous-interaction pressure rise, p_e/p_inf 1.02-1.05, that
     moves branch I from x = 1264 to 1298; docs/flow-ns.md finding 6)."""
-    op, z, pw = default_flow
+    op, z, pw, _q = default_flow
     x = op.mesh.x
     sb = ns_station_base_flow(op, op.full_state(z), x[(x > 0) & (x <= op.mesh.config.x_useful)])
     xl = np.arange(800.0, 1900.0 + 1e-9, 2.0)
@@ -144,9 +150,34 @@ def test_displacement_thickness_matches_the_similarity_layer_of_the_edge_state(d
     edge state (``edge_similarity_delta_star``: the leading-edge/viscous-interaction pressure
     rise raises the edge Reynolds number by 0.3-0.8 %). Measured: max -1.60 % (x = 573), mean
     -0.33 %; against the free-stream similarity layer max -2.20 % (x = 325), mean -0.79 %."""
-    op, z, _pw = default_flow
+    op, z, _pw, _q = default_flow
     Q = op.full_state(z)
     x = op.mesh.x
     m = (x >= 300.0) & (x <= op.mesh.config.x_useful)
     err = displacement_thickness(op, Q)[m] / edge_similarity_delta_star(op, Q)[m] - 1.0
     assert np.abs(err).max() <= 0.02, (err.min(), err.max())
+
+
+@pytest.mark.slow
+def test_resolvent_response_growth_matches_llst_downstream_of_its_forcing(default_flow):
+    """Issue 5 as in the paper's figure 3e, whose response is the optimal resolvent one: the
+    pointwise local growth rate ``d/dx ln|p_w|`` at F = 0.237 within 10 % (of the largest
+    LLST rate there) of the LLST rate from x95, where 95 % of the optimal forcing's energy
+    lies upstream, to x = 1730. Upstream of x95 the response is forced, not a free mode (the
+    issue's interval starts at 1200: see the B_w test above). Measured on the default
+    profile (32 sponge cells): x95 = 1383, 8.6 % (7.4 % over 25 delta0* windows); with the
+    former 16 cells the reflected grid wave made it 5.4 (docs/flow-ns.md, findings 4, 7)."""
+    op, z, _pw, q = default_flow
+    A = op.jacobian(z)
+    norm = chu_norm(op, op.full_state(z))
+    f = norm.P.T @ (1j * F * q - A @ q)  # the forcing that made the response
+    dens = (np.abs(norm.forcing_field(np.sqrt(norm.w_f) * f)) ** 2).sum(axis=(1, 2))
+    x = op.mesh.x
+    x95 = float(x[np.searchsorted(np.cumsum(dens) / dens.sum(), 0.95)])
+    assert 1000.0 < x95 < 1600.0
+    pw = np.asarray(wall_pressure_jacobian(op, z) @ q)
+    xl = np.arange(800.0, 1910.0, 10.0)
+    sig = np.interp(x, xl, llst_growth_rate(F, xl, N=80).sigma)
+    m = (x >= x95) & (x <= X_RANGE[1])
+    err = np.abs(log_growth_rate(x[m], pw[m]) - sig[m]) / np.max(sig[m])
+    assert err.max() <= 0.10, (err.max(), x95)

@@ -152,15 +152,18 @@ PROFILES: dict[str, MeshConfig] = {
     "coarse": MeshConfig("coarse", nx=240, nx_sponge=8, ny=64, dy_wall=0.03),
     # resolves the second mode and fits 16 GiB (docs/flow-ns.md, "Physics validation"):
     # dx = 2.39 (~10 points per F = 0.237 wavelength), dy = 0.25 over 2.8 <= y <= 16;
-    # 388 416 unknowns, complex LU 4.3e8 entries, 9.1 GiB peak (Newton 5.9 GiB)
+    # 32 sponge cells growing by 1.2 % per cell (16 cells, 11 %, reflected the second mode
+    # into a grid-scale wave: finding 4); 396 032 unknowns, complex LU 4.4e8 entries,
+    # 9.3 GiB peak (Newton 5.9 GiB)
     "default": MeshConfig(
-        "default", nx=800, nx_sponge=16, ny=120, dy_wall=0.03, dy_max=0.25, y_inner=16.0
+        "default", nx=800, nx_sponge=32, ny=120, dy_wall=0.03, dy_max=0.25, y_inner=16.0
     ),
-    # the paper's 3200 x 220 cells of the useful domain, 30 sponge cells; y capped like
-    # default at half its width (the paper gives only the cell counts; a geometric y mesh
-    # would have dy = 0.31 at y = 10, coarser than default's 0.25 where the mode peaks)
+    # the paper's 3200 x 220 cells of the useful domain; 64 sponge cells (2.5 % per cell,
+    # the same rule as default); y capped like default at half its width (the paper gives
+    # only the cell counts; a geometric y mesh would have dy = 0.31 at y = 10, coarser than
+    # default's 0.25 where the mode peaks)
     "paper": MeshConfig(
-        "paper", nx=3200, nx_sponge=30, ny=220, dy_wall=0.015, dy_max=0.125, y_inner=16.0
+        "paper", nx=3200, nx_sponge=64, ny=220, dy_wall=0.015, dy_max=0.125, y_inner=16.0
     ),
 }
 
