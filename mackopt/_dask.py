@@ -37,3 +37,22 @@ def dask_client(scheduler: Any, error: type[Exception]) -> Iterator[tuple[Any, A
 def task_tag() -> str:
     """A random suffix for task keys, so that two batches on one cluster never share keys."""
     return os.urandom(4).hex()
+
+
+def dask_map(
+    scheduler: Any, error: type[Exception], fn, data: Any, items: list[tuple], name: str
+) -> Iterator[Any]:
+    """``fn(data, *item)`` for each item as tasks on the cluster of ``scheduler``, yielding
+    the results as they complete (``data`` scattered once to every worker; task keys
+    ``mackopt-<name>-<i>-<tag>``). Closing the generator early cancels what is left."""
+    with dask_client(scheduler, error) as (distributed, client):
+        shared = client.scatter(data, broadcast=True, hash=False)
+        tag = task_tag()
+        futs = [client.submit(fn, shared, *item, key=f"mackopt-{name}-{i}-{tag}", pure=False)
+                for i, item in enumerate(items)]  # fmt: skip
+        try:
+            for fut in distributed.as_completed(futs):
+                yield fut.result()
+        finally:
+            with contextlib.suppress(Exception):  # never hide the error that got us here
+                client.cancel([f for f in futs if not f.done()])

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from .._dask import dask_client, task_tag
+from .._dask import dask_map
 from .gas import FlowError
 from .resolvent import ChuNorm, resolvent_gain
 from .sweep import FREQ_DIR, META, _check_omegas, _freq_name, _has, done_files, prepare_dir
@@ -140,17 +140,9 @@ def run_resolvent_sweep(
             f"{time.perf_counter() - t0:.1f} s)")  # fmt: skip
 
     if todo and scheduler is not None:
-        with dask_client(scheduler, FlowError) as (distributed, client):
-            data = client.scatter((A, _light(norm)), broadcast=True, hash=False)
-            tag = task_tag()
-            futs = [client.submit(_dask_gain, data, w, int(k), tol, ordering,
-                                  key=f"mackopt-resolvent-{w:.12e}-{tag}", pure=False)
-                    for w in todo]  # fmt: skip
-            try:
-                for fut in distributed.as_completed(futs):
-                    finish(*fut.result())
-            finally:
-                client.cancel([f for f in futs if not f.done()])
+        items = [(w, int(k), tol, ordering) for w in todo]
+        for res in dask_map(scheduler, FlowError, _dask_gain, (A, _light(norm)), items, "gain"):
+            finish(*res)
     elif todo and int(jobs) == 1:
         for w in todo:
             finish(*_gain(A, norm, w, int(k), tol, ordering))

@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from .._dask import dask_client, task_tag
+from .._dask import dask_map
 from .forcing import (
     PAPER_BU,
     PAPER_BW,
@@ -308,19 +308,10 @@ def _dask_solve(data, omega: float, ordering: str, solver: str | None):
 
 def _dask_frequencies(model, F, todo, ordering, solver, scheduler, finish) -> None:
     """The frequencies ``todo`` on a Dask cluster, ``finish(omega, T, Q, dt)`` per result."""
-    with dask_client(scheduler, FlowError) as (distributed, client):
-        data = client.scatter((model.A, model.B, model.C, F), broadcast=True, hash=False)
-        tag = task_tag()
-        futs = [
-            client.submit(_dask_solve, data, float(w), ordering, solver,
-                          key=f"mackopt-freq-{w:.12e}-{tag}", pure=False)
-            for w in todo
-        ]  # fmt: skip
-        try:
-            for fut in distributed.as_completed(futs):
-                finish(*fut.result())
-        finally:
-            client.cancel([f for f in futs if not f.done()])
+    items = [(float(w), ordering, solver) for w in todo]
+    data = (model.A, model.B, model.C, F)
+    for res in dask_map(scheduler, FlowError, _dask_solve, data, items, "freq"):
+        finish(*res)
 
 
 def _freq_name(omega: float, prefix: str = "w") -> str:
