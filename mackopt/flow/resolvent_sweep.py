@@ -32,7 +32,18 @@ import scipy.sparse as sp
 from .._dask import dask_map
 from .gas import FlowError
 from .resolvent import ChuNorm, resolvent_gain
-from .sweep import FREQ_DIR, META, _check_omegas, _freq_name, _has, done_files, prepare_dir
+from .sweep import (
+    FREQ_DIR,
+    META,
+    _check_omegas,
+    _freq_name,
+    _has,
+    done_files,
+    hash_sparse,
+    prepare_dir,
+    sparse_arrays,
+    sparse_from,
+)
 
 __all__ = ["run_resolvent_sweep", "load_gains"]
 
@@ -43,10 +54,7 @@ _CACHE: dict[str, tuple] = {}
 def _fingerprint(A: sp.spmatrix, norm: ChuNorm, k: int, tol: float) -> str:
     h = hashlib.sha256()
     for M in (sp.csc_matrix(A), sp.csr_matrix(norm.L), sp.csr_matrix(norm.P)):
-        M = M.copy()
-        M.sort_indices()
-        for a in (M.indptr, M.indices, M.data):
-            h.update(np.ascontiguousarray(a).tobytes())
+        hash_sparse(h, M)
     h.update(np.ascontiguousarray(norm.w_f, dtype=float).tobytes())
     h.update(repr((int(k), float(tol))).encode())
     return h.hexdigest()
@@ -58,23 +66,18 @@ def _light(norm: ChuNorm) -> ChuNorm:
 
 
 def _save(path: Path, A: sp.spmatrix, norm: ChuNorm) -> None:
-    A, L, P = sp.csc_matrix(A), sp.csr_matrix(norm.L), sp.csr_matrix(norm.P)
-    arrays = {f"{n}_{a}": getattr(M, a) for n, M in (("A", A), ("L", L), ("P", P))
-              for a in ("data", "indices", "indptr", "shape")}  # fmt: skip
     tmp = Path(str(path) + ".tmp.npz")
-    np.savez(tmp, w_f=norm.w_f, points=norm.points, **arrays)
+    np.savez(tmp, w_f=norm.w_f, points=norm.points, **sparse_arrays("A", sp.csc_matrix(A)),
+             **sparse_arrays("L", sp.csr_matrix(norm.L)),
+             **sparse_arrays("P", sp.csr_matrix(norm.P)))  # fmt: skip
     os.replace(tmp, path)
 
 
 def _load(path: str) -> tuple[sp.spmatrix, ChuNorm]:
     with np.load(path) as d:
-        A, L, P = (
-            (sp.csc_matrix if n == "A" else sp.csr_matrix)(
-                (d[f"{n}_data"], d[f"{n}_indices"], d[f"{n}_indptr"]), shape=tuple(d[f"{n}_shape"])
-            )
-            for n in ("A", "L", "P")
-        )
-        return A, ChuNorm(L, P, d["w_f"], d["points"], None)  # type: ignore[arg-type]
+        A = sparse_from(d, "A", sp.csc_matrix)
+        norm = ChuNorm(sparse_from(d, "L"), sparse_from(d, "P"), d["w_f"], d["points"], None)
+        return A, norm  # type: ignore[return-value]
 
 
 def _gain(A, norm, omega: float, k: int, tol: float, ordering: str) -> tuple:

@@ -213,8 +213,8 @@ class StationBaseFlow:
         """``(M_e, k, u_e)`` at ``R``: edge Mach number, ``k = L*/L*_e = sqrt(rho_e u_e/mu_e)``
         (so ``R_e = k R``, ``alpha_e = alpha/k``, ``omega_e = omega/(k u_e)``) and u_e."""
         u_e, T_e, rho_e = self.edge_at(R)
-        mu_e = float(sutherland_nd(np.array(T_e), self.config.gas.S / self.config.Te)[0])
-        return self.config.mach * u_e / np.sqrt(T_e), float(np.sqrt(rho_e * u_e / mu_e)), u_e
+        k = float(_k(np.array([[u_e, T_e, rho_e]]), self.config.gas.S / self.config.Te)[0])
+        return self.config.mach * u_e / np.sqrt(T_e), k, u_e
 
 
 class StationLSTSolver(LSTSolver):

@@ -116,12 +116,31 @@ class FieldMap:
     def fingerprint(self, model_fingerprint: str) -> str:
         """sha256 of the model fingerprint, the CSR arrays of ``F``, the grid and names."""
         h = hashlib.sha256(model_fingerprint.encode())
-        F = self.F.copy()
-        F.sort_indices()
-        for a in (F.indptr, F.indices, F.data, self.x, self.y, self.i, self.j):
+        hash_sparse(h, self.F)
+        for a in (self.x, self.y, self.i, self.j):
             h.update(np.ascontiguousarray(a).tobytes())
-        h.update(json.dumps([self.variables, list(self.stride), list(F.shape)]).encode())
+        h.update(json.dumps([self.variables, list(self.stride), list(self.F.shape)]).encode())
         return h.hexdigest()
+
+
+def hash_sparse(h, M: sp.spmatrix) -> None:
+    """Feed the arrays of ``M`` (indices sorted, its own format) into the hash ``h``."""
+    M = M.copy()
+    M.sort_indices()
+    for a in (M.indptr, M.indices, M.data):
+        h.update(np.ascontiguousarray(a).tobytes())
+
+
+def sparse_arrays(name: str, M: sp.spmatrix) -> dict[str, np.ndarray]:
+    """The arrays of the CSR/CSC matrix ``M`` as ``.npz`` entries ``<name>_data`` etc."""
+    return {f"{name}_data": M.data, f"{name}_indices": M.indices, f"{name}_indptr": M.indptr,
+            f"{name}_shape": np.asarray(M.shape)}  # fmt: skip
+
+
+def sparse_from(d, name: str, fmt=sp.csr_matrix) -> sp.spmatrix:
+    """The matrix written by :func:`sparse_arrays` (``fmt``: its format's class)."""
+    return fmt((d[f"{name}_data"], d[f"{name}_indices"], d[f"{name}_indptr"]),
+               shape=tuple(d[f"{name}_shape"]))  # fmt: skip
 
 
 def _stride(stride: int | Sequence[int]) -> tuple[int, int]:
@@ -188,10 +207,7 @@ class SweepModel:
         """sha256 of the matrices (CSC/CSR arrays), the names, case and profile."""
         h = hashlib.sha256()
         for M in (self.A, self.C):
-            M = M.copy()
-            M.sort_indices()
-            for a in (M.indptr, M.indices, M.data):
-                h.update(np.ascontiguousarray(a).tobytes())
+            hash_sparse(h, M)
         h.update(np.ascontiguousarray(self.B).tobytes())
         h.update(json.dumps([self.inputs, self.outputs, self.probe_x.tolist(), self.case,
                              self.profile, self.sensor_x]).encode())  # fmt: skip
@@ -199,30 +215,18 @@ class SweepModel:
 
     def save(self, path: Path, fields: bool = False) -> None:
         """A, B, C (and the field map's F with ``fields``) for the worker processes."""
-        A, C = self.A, self.C
-        extra = {}
-        if fields and self.fields is not None:
-            F = self.fields.F
-            extra = dict(F_data=F.data, F_indices=F.indices, F_indptr=F.indptr, F_shape=F.shape)
+        extra = sparse_arrays("F", self.fields.F) if fields and self.fields is not None else {}
         tmp = Path(str(path) + ".tmp.npz")
-        np.savez(
-            tmp, A_data=A.data, A_indices=A.indices, A_indptr=A.indptr, A_shape=A.shape,
-            B=self.B, C_data=C.data, C_indices=C.indices, C_indptr=C.indptr, C_shape=C.shape,
-            **extra,
-        )  # fmt: skip
+        np.savez(tmp, B=self.B, **sparse_arrays("A", self.A), **sparse_arrays("C", self.C),
+                 **extra)  # fmt: skip
         os.replace(tmp, path)
 
 
 def _load_matrices(path: str | Path):
     with np.load(path) as d:
-        A = sp.csc_matrix((d["A_data"], d["A_indices"], d["A_indptr"]), shape=tuple(d["A_shape"]))
-        C = sp.csr_matrix((d["C_data"], d["C_indices"], d["C_indptr"]), shape=tuple(d["C_shape"]))
-        B = d["B"]
-        F = None
-        if "F_data" in d.files:
-            F = sp.csr_matrix((d["F_data"], d["F_indices"], d["F_indptr"]),
-                              shape=tuple(d["F_shape"]))  # fmt: skip
-    return A, B, C, F
+        A, C = sparse_from(d, "A", sp.csc_matrix), sparse_from(d, "C")
+        F = sparse_from(d, "F") if "F_data" in d.files else None
+        return A, d["B"], C, F
 
 
 def probe_positions(x: np.ndarray, n: int, x_end: float | None = None) -> np.ndarray:
