@@ -15,16 +15,13 @@ locally, a growing wave has ``alpha_i < 0`` and the **growth rate is -alpha_i > 
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
-from .baseflow import SimilarityBaseFlow
 from .gas import FlowError
-from .lst import LSTConfig, LSTSolver, Mode
+from .lst import Mode
 from .modes import classify, discrete_modes
-from .nfactor import FlowCase, continuation, paper_case
-from .stations import StationBaseFlow, StationLSTSolver
+from .nfactor import FlowCase, _solver_for, continuation, paper_case
+from .stations import StationBaseFlow
 
 __all__ = [
     "log_growth_rate", "windowed_growth_rate", "smoothed_log_amplitude", "LLSTGrowth",
@@ -108,13 +105,7 @@ def llst_growth_rate(
     ns_station_base_flow`, whose stations span ``x``) instead of the similarity solution,
     on the Chebyshev grid of the similarity solver (same y_max, y_half)."""
     case = case or paper_case()
-    base = SimilarityBaseFlow(case.base_config())
-    sc = case.scales(base)
-    lcfg = LSTConfig(N=N, wall_disturbance=case.wall_disturbance, lambda_mu=case.lambda_mu)
-    solver = LSTSolver(base, lcfg)
-    if base_flow is not None:
-        lcfg = replace(lcfg, y_max=solver.y_max, y_half=solver.y_half)
-        solver = StationLSTSolver(base_flow, lcfg)
+    solver, sc = _solver_for(case, N, base_flow)
     x = np.asarray(x, dtype=float)
     if x.size < 2 or np.any(np.diff(x) <= 0):
         raise FlowError("x must be increasing with at least 2 stations")
