@@ -253,24 +253,34 @@ class StationLSTSolver(LSTSolver):
         return ops
 
 
+def _columns(op, Q: np.ndarray, cols, edge_factor: float):
+    """Primitives of ``Q`` at the columns ``cols`` (arrays (n_cols, ny)) and their edge
+    heights ``edge_factor`` x the similarity delta99 [delta0*]; checks shape and height."""
+    Q = np.asarray(Q, dtype=float)
+    if Q.shape != (op.nx, op.ny, 4):
+        raise FlowError(f"Q must have the shape (nx, ny, 4) = {(op.nx, op.ny, 4)}, got {Q.shape}")
+    y_edge = edge_factor * op.base.delta99 * np.asarray(op.scales.lstar(op.mesh.x[cols]))
+    if np.any(y_edge > op.mesh.y[-1]):
+        raise FlowError(
+            f"the edge height {y_edge.max():g} delta0* is above the top {op.mesh.y[-1]:g}"
+        )
+    return op.primitives(Q[cols]), y_edge
+
+
+def _edge(pr: dict, y: np.ndarray, y_edge: np.ndarray) -> np.ndarray:
+    """``(u_e, T_e, rho_e)`` per column: the primitives linear in y at the edge heights."""
+    return np.array([[np.interp(ye, y, pr[v][n]) for v in ("u", "T", "rho")]
+                     for n, ye in enumerate(y_edge)])  # fmt: skip
+
+
 def edge_states(op, Q: np.ndarray, cols=None, edge_factor: float = 3.0) -> np.ndarray:
     """Edge state ``(u_e, T_e, rho_e)`` [free-stream units] of the full state ``Q`` (nx, ny,
     4) at the grid columns ``cols`` (default: all): the state at ``edge_factor`` times the
     similarity delta99 of the column (linear in y), the edge of :func:`ns_station_base_flow`
     and of :func:`mackopt.flow.steady.displacement_thickness`."""
-    Q = np.asarray(Q, dtype=float)
-    if Q.shape != (op.nx, op.ny, 4):
-        raise FlowError(f"Q must have the shape (nx, ny, 4) = {(op.nx, op.ny, 4)}, got {Q.shape}")
     cols = np.arange(op.nx) if cols is None else np.asarray(cols, dtype=int)
-    xg, yg = op.mesh.x, op.mesh.y
-    y_edge = edge_factor * op.base.delta99 * np.asarray(op.scales.lstar(xg[cols]))
-    if np.any(y_edge > yg[-1]):
-        raise FlowError(f"the edge height {y_edge.max():g} delta0* is above the top {yg[-1]:g}")
-    out = np.empty((cols.size, 3))
-    for n, (i, ye) in enumerate(zip(cols, y_edge, strict=True)):
-        pr = op.primitives(Q[i])
-        out[n] = [float(np.interp(ye, yg, pr[v])) for v in ("u", "T", "rho")]
-    return out
+    pr, y_edge = _columns(op, Q, cols, edge_factor)
+    return _edge(pr, op.mesh.y, y_edge)
 
 
 def _k(edge: np.ndarray, s_ref: float) -> np.ndarray:
@@ -303,24 +313,22 @@ def ns_station_base_flow(
     profile is normalized by it and its wall distances are in the station's own ``L*_e``
     (reference: the case's free stream, whose R, omega and L* the LLST then uses, as the
     similarity LLST)."""
-    Q = np.asarray(Q, dtype=float)
     xg, yg = op.mesh.x, op.mesh.y
     cols = sorted({int(np.argmin(np.abs(xg - float(xi)))) for xi in np.atleast_1d(x)})
     cols = [i for i in cols if xg[i] > 0.0]  # the inlet column is the prescribed state
     if not cols:
         raise FlowError("no stations downstream of the inlet")
-    edge = edge_states(op, Q, cols, edge_factor)
+    pr, y_edge = _columns(op, Q, cols, edge_factor)
+    edge = _edge(pr, yg, y_edge)
     cfg = op.case.base_config()
     s_ref = cfg.gas.S / cfg.Te
     k = _k(edge, s_ref)
     lstar = np.asarray(op.scales.lstar(xg[cols]))
-    y_edge = edge_factor * op.base.delta99 * lstar
     stations = []
-    for n, i in enumerate(cols):
-        pr = op.primitives(Q[i])
+    for n in range(len(cols)):
         u_e, T_e, _ = edge[n]
         keep = yg <= 2.0 * y_edge[n]
-        stations.append(TabulatedProfile(yg[keep] * k[n] / lstar[n], pr["u"][keep] / u_e,
-                                         pr["T"][keep] / T_e, s_ref / T_e))  # fmt: skip
+        stations.append(TabulatedProfile(yg[keep] * k[n] / lstar[n], pr["u"][n, keep] / u_e,
+                                         pr["T"][n, keep] / T_e, s_ref / T_e))  # fmt: skip
     R = np.asarray(op.scales.R(xg[cols]))
     return StationBaseFlow(R, stations, cfg, edge=edge, x=xg[cols])
