@@ -156,6 +156,7 @@ def test_lst_map_on_a_base_flow_file(tmp_path, capsys):
     ref = json.loads(capsys.readouterr().out)
     assert ref["base_flow"] == "similarity"
     assert doc["max_envelope_N"] == pytest.approx(ref["max_envelope_N"], rel=0.05)
-    np.savez(bdir / "base.npz", Q=op.q_sim, profile="coarse", case="paper", flow_case="other")
+    np.savez(bdir / "base.npz", z=op.initial_guess(), profile="coarse", case="paper",
+             flow_case="other")  # fmt: skip
     assert main(["lst-map", "--out", str(tmp_path / "c"), "--base-flow", str(bdir), *common]) == 2
     assert "'other'" in capsys.readouterr().err

@@ -248,23 +248,41 @@ def add_lst_map(sub: Any) -> None:
 def _station_base_flow(path: Path, case):
     """The stations of the base flow of ``mackopt flow base`` in ``path`` (DIR or file)."""
     from .gas import FlowError
-    from .mesh import Mesh, mesh_profile
-    from .ns2d import NSOperator
     from .stations import ns_station_base_flow
 
     path = path / "base.npz" if path.is_dir() else path
     if not path.exists():
         raise FlowError(f"{path}: no base flow (run 'mackopt flow base --out DIR' first)")
-    with np.load(path) as d:
-        if "Q" not in d.files or "profile" not in d.files:
-            raise FlowError(f"{path} is not a base flow of 'mackopt flow base' (no Q/profile)")
-        flow_case = str(d["flow_case"]) if "flow_case" in d.files else str(d["case"])
-        if flow_case != case.name:
-            raise FlowError(f"{path} is a base flow of case {flow_case!r}, not {case.name!r}")
-        op = NSOperator(Mesh.build(mesh_profile(str(d["profile"]))), case)
-        Q = np.array(d["Q"])
+    prof, _case, flow_case, z = _read_base(path)
+    if flow_case != case.name:
+        raise FlowError(f"{path} is a base flow of case {flow_case!r}, not {case.name!r}")
+    op = _base_operator(path, prof, case, z)
     x = op.mesh.x
-    return ns_station_base_flow(op, Q, x[(x > 0.0) & (x <= op.mesh.config.x_useful)])
+    return ns_station_base_flow(op, op.full_state(z), x[(x > 0.0) & (x <= op.mesh.config.x_useful)])
+
+
+def _read_base(path: Path) -> tuple[str, str, str, np.ndarray]:
+    """(profile, case, flow case, unknowns z) of a ``mackopt flow base`` file."""
+    from .gas import FlowError
+
+    with np.load(path) as d:
+        if "z" not in d.files or "profile" not in d.files:
+            raise FlowError(f"{path} is not a base flow of 'mackopt flow base' (no z/profile)")
+        prof, case = str(d["profile"]), str(d["case"])
+        flow_case = str(d["flow_case"]) if "flow_case" in d.files else case
+        return prof, case, flow_case, np.array(d["z"])
+
+
+def _base_operator(path: Path, profile: str, case, z: np.ndarray):
+    """The NS operator of ``profile`` for ``case``, checked against the unknowns ``z``."""
+    from .gas import FlowError
+    from .mesh import Mesh, mesh_profile
+    from .ns2d import NSOperator
+
+    op = NSOperator(Mesh.build(mesh_profile(profile)), case)
+    if z.shape != (op.n,):
+        raise FlowError(f"{path} has {z.size} unknowns, the {profile} mesh {op.n}")
+    return op
 
 
 def _lst_map(args: argparse.Namespace) -> int:
@@ -624,19 +642,14 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
 
     path = out / "base.npz"
     if args.action != "base" and path.exists():
-        with np.load(path) as d:
-            prof, case = str(d["profile"]), str(d["case"])
-            flow_case = str(d["flow_case"]) if "flow_case" in d.files else case
-            if prof != args.profile or case != args.case or flow_case != args.flow_case.name:
-                raise FlowError(
-                    f"{path} is a base flow of case {flow_case!r}, profile {prof!r}, not "
-                    f"{args.flow_case.name!r}/{args.profile!r}: use another --out or run "
-                    "'flow base'"
-                )
-            z = np.array(d["z"])
-        op = NSOperator(Mesh.build(mesh_profile(args.profile)), args.flow_case)
-        if z.shape != (op.n,):
-            raise FlowError(f"{path} has {z.size} unknowns, the {args.profile} mesh {op.n}")
+        prof, case, flow_case, z = _read_base(path)
+        if prof != args.profile or case != args.case or flow_case != args.flow_case.name:
+            raise FlowError(
+                f"{path} is a base flow of case {flow_case!r}, profile {prof!r}, not "
+                f"{args.flow_case.name!r}/{args.profile!r}: use another --out or run "
+                "'flow base'"
+            )
+        op = _base_operator(path, args.profile, args.flow_case, z)
         log(f"base flow read from {path}")
         summary = (
             json.loads((out / "base.json").read_text()) if (out / "base.json").exists() else {}
