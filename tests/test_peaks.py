@@ -141,3 +141,54 @@ def test_lifted_and_eliminated_controller_responses_agree():
         out.append(min(res, key=lambda r: (not r.verified, r.objective)))
     assert out[0].verified and out[1].verified
     assert out[0].objective == pytest.approx(out[1].objective, rel=1e-6)
+
+
+def test_stalled_tracked_round_with_a_verified_iterate_is_reseeded_and_converges():
+    """A tracked round cut short (here by ``max_iter``: warm rounds get half of it) whose
+    iterate is verified goes on warm with tracks seeded again from that iterate's exact
+    peaks, instead of falling back to grid refinement; it then converges to the optimum
+    the same start reaches with the default iteration limit."""
+    prob = _tracked_problem()
+    base = dataclasses.replace(prob.options, grid_points=30, hinf_rtol=1e-4)
+    short = SynthesisSolver(
+        dataclasses.replace(prob, options=dataclasses.replace(base, max_iter=30))
+    )
+    res = short.solve(short.initial_point(3, seed=0))
+    stalled = res.history[1]
+    assert stalled["status"] == "Maximum_Iterations_Exceeded" and stalled["verified"]
+    assert "reseed" in stalled and "fallback" not in stalled
+    assert res.ipopt_status == "Solve_Succeeded" and res.verified
+    ref_solver = SynthesisSolver(dataclasses.replace(prob, options=base))
+    ref = ref_solver.solve(ref_solver.initial_point(3, seed=0))
+    assert ref.verified
+    assert res.objective == pytest.approx(ref.objective, rel=1e-4)
+    S = prob.plant.closed_loop_channel(res.controller, "S")
+    assert 0.5 * hinf_norm(S)[0] <= 1.0 * (1 + 1e-4)  # SLICOT ab13dd
+
+
+def test_warm_resolve_keeps_the_scalings_of_the_solve_it_continues():
+    """A warm re-solve starts from the previous solution, expressed in that solve's
+    scalings (epigraph level, certificate): recomputing them at the new controller would
+    make the warm point infeasible (measured on the paper-size problem: violation 110 at
+    the first iterate, divergences), so ``_p_scaling`` entries are kept."""
+    prob = _tracked_problem()
+    solver = SynthesisSolver(prob)
+    theta0 = solver.initial_point(0, seed=0)
+    slots = solver.grid_slots(solver.grid[: solver.n_base])
+    x0, p0 = solver._warm(theta0, slots, {})
+    lbx, ubx, lbg, ubg = solver._bounds({})
+    sol, st = solver._call(False, True, dict(x0=x0, p=p0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg))
+    assert st["return_status"] == "Solve_Succeeded"
+    theta = sol["x"][: prob.structure.n_params]
+    _, p1 = solver._warm(theta, slots, {})
+    assert solver._p_scaling.any() and not solver._p_scaling.all()
+    g = ca.Function("g", [solver.nlp["x"], solver.nlp["p"]], [solver.nlp["g"]])
+
+    def violation(p):
+        v = np.array(g(sol["x"], p)).ravel()
+        return float(np.max(np.maximum(lbg - v, v - ubg), initial=0.0))
+
+    kept = np.where(solver._p_scaling, p0, p1)
+    assert violation(kept) == pytest.approx(violation(p0), abs=1e-12)
+    assert violation(kept) < 1e-6
+    assert violation(p1) > 1e3 * max(violation(kept), 1e-9)  # the rescaled point is not

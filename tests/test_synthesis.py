@@ -471,3 +471,49 @@ def test_runaway_stop_option_reaches_the_cold_solves_watch(flag):
         fast = st.params_from_ss(control.ss(control.tf([1.0], [1.0, 31 * hi, 30 * hi**2])))
         assert cold_watch.runaway(slow) is False
         assert cold_watch.runaway(fast) is True
+
+
+def test_divergence_watch_verified_test_runs_every_few_feasible_iterations():
+    """The polish of a run-away stall stops at the first verified iterate: the test is
+    called only every ``verified_every`` iterations and only on nearly feasible ones."""
+    from mackopt.synthesis.nlp import _Divergence
+
+    cb = _Divergence("w4", 1, 1, 1)
+    cb.reset(np.zeros(1), np.zeros(1))
+    seen = []
+
+    def verified(x):
+        seen.append(float(x[0]))
+        return x[0] > 5
+
+    cb.verified, cb.verified_every, cb.verified_feas = verified, 2, 1e-2
+    rets = []
+    for xv, gv in ((1, 0.0), (9, 0.0), (9, 0.5), (9, 0.0), (9, 0.0)):
+        args = [np.array([xv], float), 0.0, np.array([gv]), np.zeros(1), np.zeros(1), None]
+        rets.append(int(np.array(cb.eval(args)[0])))
+    # iteration 0 tested (x = 1: not verified), 1 skipped, 2 infeasible, 3 skipped, 4 stops
+    assert rets == [0, 0, 0, 0, 1] and seen == [1.0, 9.0]
+    assert cb.reason == "Stopped_Verified"
+    cb.reset(np.zeros(1), np.zeros(1))
+    assert cb.iter == 0 and not cb.stopped
+
+
+def test_until_verified_solve_stops_at_a_verified_start_and_only_that_call():
+    """``_call(..., until_verified=True)`` stops IPOPT at its first iterate when the start
+    is already verified (status ``Stopped_Verified``, parameters unchanged); the watch is
+    cleared for the next call, which runs on."""
+    plant = small_noise_amplifier().plant()
+    st = ControllerStructure("tridiagonal", 2, 1, 1, True)
+    prob = SynthesisProblem(plant, st, [Requirement("h2", "z1")], controller_stable=True)
+    solver = SynthesisSolver(prob)
+    theta0 = solver.initial_point(0, 0)
+    assert solver._verified_iterate(None)(np.r_[theta0, np.zeros(3)])
+    x0, p = solver._warm(theta0, solver.grid_slots(solver.grid[: solver.n_base]), {})
+    lbx, ubx, lbg, ubg = solver._bounds({})
+    args = dict(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    sol, stats = solver._call(False, True, args, full=False, until_verified=True)
+    assert stats["return_status"] == "Stopped_Verified"
+    assert stats["iter_count"] == 0
+    np.testing.assert_allclose(sol["x"][: st.n_params], theta0, rtol=0, atol=1e-12)
+    sol, stats = solver._call(False, True, args, full=False)
+    assert stats["return_status"] != "Stopped_Verified" and stats["iter_count"] > 5

@@ -554,13 +554,18 @@ class _Divergence(ca.Callback):
         self.lam_limit, self.lam_patience = float(lam_limit), int(lam_patience)
         self.runaway, self.runaway_patience = runaway, int(runaway_patience)
         self.runaway_feas = float(runaway_feas)
+        #: optional test ``x -> bool`` checked every ``verified_every`` iterations with
+        #: violation < ``verified_feas``; True stops the solve (``Stopped_Verified``). Set
+        #: per call (see ``SynthesisSolver._call``), for the polish of a run-away stall.
+        self.verified = None
+        self.verified_every, self.verified_feas = 5, 1e-2
         self.reason: str | None = None
         self.reset(np.full(ng, -np.inf), np.full(ng, np.inf))
         self.construct(name, {})
 
     def reset(self, lbg: np.ndarray, ubg: np.ndarray) -> None:
         self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
-        self.count = self.lam_count = self.run_count = 0
+        self.count = self.lam_count = self.run_count = self.iter = 0
         self.stopped, self.reason = False, None
 
     def get_n_in(self):
@@ -594,6 +599,14 @@ class _Divergence(ca.Callback):
             fired = "Diverged_Multipliers"
         elif self.run_count >= self.runaway_patience and viol < self.runaway_feas:
             fired = "Stopped_Runaway_Pole"
+        elif (
+            self.verified is not None
+            and self.iter % self.verified_every == 0
+            and viol < self.verified_feas
+            and self.verified(np.array(arg[0]).ravel())
+        ):
+            fired = "Stopped_Verified"
+        self.iter += 1
         self.stopped = fired is not None
         self.reason = fired or self.reason
         return [1 if self.stopped else 0]
@@ -1086,6 +1099,20 @@ class SynthesisSolver:
     #: edge of the plant's band is diagnosed as running away (see :meth:`_runaway`)
     RUNAWAY_FACTOR = 10.0
 
+    def _verified_iterate(self, kx: np.ndarray | None):
+        """Mid-solve test ``x -> bool`` (x: the variant's unknowns, ``kx`` their indices in
+        the full NLP, None: all): the iterate's controller passes the exact verification."""
+        npar = self.structure.n_params
+        idx = np.arange(npar) if kx is None else np.flatnonzero(np.asarray(kx) < npar)
+        if idx.size != npar:
+            return None
+
+        def test(x: np.ndarray) -> bool:
+            theta = x[idx]
+            return self._acceptable(theta) and verify(self.problem, self.controller(theta)).verified
+
+        return test
+
     def _runaway_theta(self, x: np.ndarray) -> bool:
         """Mid-solve test of the watch: the controller of iterate ``x`` has run away."""
         K = self.controller(x[: self.structure.n_params])
@@ -1324,13 +1351,19 @@ class SynthesisSolver:
             self._solvers[key] = (ca.nlpsol(name, "ipopt", nlp, opts), cb)
         return self._solvers[key]
 
-    def _call(self, tracks: bool, cold: bool, args: dict, full: bool = True) -> tuple[dict, dict]:
+    def _call(
+        self, tracks: bool, cold: bool, args: dict, full: bool = True, until_verified=False
+    ) -> tuple[dict, dict]:
         """Run IPOPT on the full-size point ``args`` (x0, lbx, ... in the coordinates of the
-        full NLP); the solution is returned in the same coordinates."""
+        full NLP); the solution is returned in the same coordinates. ``until_verified``:
+        stop at the first iterate (every fifth) whose controller passes the exact
+        verification (status ``Stopped_Verified``): the polish of a run-away stall, whose
+        valley has no optimum to converge to."""
         solver, watch = self._get_solver(tracks, cold, full)
         _nlp, kx, kg = self._variant(tracks, full)
         sel = slice(None) if kg is None else kg
         watch.reset(np.asarray(args["lbg"], float)[sel], np.asarray(args["ubg"], float)[sel])
+        watch.verified = self._verified_iterate(kx) if until_verified else None
         if kx is not None:
             a = {"p": args["p"]}
             for k in ("x0", "lbx", "ubx", "lam_x0"):
@@ -1362,7 +1395,10 @@ class SynthesisSolver:
         tracks: dict[str, list[float]] | None = None,
     ):
         """x0 and p for IPOPT from a controller: exact Gramians, scalings, grid data and the
-        reference frequencies of the tracked peaks (rad/s, per requirement name)."""
+        reference frequencies of the tracked peaks (rad/s, per requirement name). Sets
+        ``_p_scaling``: the entries of p that scale unknowns or rows (the epigraph level,
+        Gramian and certificate scalings), which a warm re-solve keeps from the solve it
+        continues so that its primal-dual point stays consistent."""
         prob = self.problem
         K = self.controller(theta0)
         x_parts = [np.asarray(theta0, float)]
@@ -1409,24 +1445,30 @@ class SynthesisSolver:
             t_scale = sum(level) if level else 1.0
         t_scale = max(t_scale, 1e-300)
         p_parts.append(np.array([t_scale]))
+        scaling = [True]  # per p part: a scaling (kept by warm re-solves) or data
         if self._tau:
             x_parts.append(np.array([1.05 * max(level) / t_scale]))
         for p0, s, q in gram_parts:
             x_parts.append(p0)
             p_parts += [s, q]
+            scaling += [True, True]
         if self._hinf:
             p_parts.append(omega)
+            scaling.append(False)
         for r, blk, gvar in self._hinf:
             p_parts.append(blk.slot_data(omega))
+            scaling.append(False)
             if gvar is not None:
                 gsc = (1.02 * hinf0[r.name]) ** 2
                 p_parts.append(np.array([gsc]))
+                scaling.append(True)
                 x_parts.append(np.array([1.0]))
         if self._hinf:
             # residual scale of the lifted responses: 1 / (|w| + spectral size of Ak)
             Ak = np.asarray(K.A)
             size = np.max(np.abs(np.linalg.eigvals(Ak))) if Ak.size else 1.0
             p_parts.append(1.0 / (np.abs(omega) + size))
+            scaling.append(False)
         if self._hinf and self._nlift:
             Ak, Bk = np.asarray(K.A), np.asarray(K.B)
             n = Ak.shape[0]
@@ -1438,6 +1480,7 @@ class SynthesisSolver:
         for tr in self._tracks:
             x_parts.append(np.ones(tr.n))
             p_parts.append(tr.wref((tracks or {}).get(tr.req.name, [])))
+            scaling.append(False)
         if self._cert is not None:
             ltri, _ = self._cert
             Ak = np.asarray(K.A)
@@ -1449,6 +1492,7 @@ class SynthesisSolver:
             lq = np.ones(len(ltri))
             x_parts.append(np.array([L0[i, j] for i, j in ltri]) / ls)
             p_parts += [ls, lq]
+            scaling += [True, True]
         if self._disk is not None:
             ltri, rho = self._disk
             Ak = np.asarray(K.A)
@@ -1464,6 +1508,9 @@ class SynthesisSolver:
             Mq = np.linalg.qr((V * np.sqrt(np.maximum(ev, 0.0))).T)[1].T
             x_parts.append(np.array([Lq[i, j] for i, j in ltri]))
             x_parts.append(np.array([Mq[i, j] for i, j in ltri]))
+        self._p_scaling = np.concatenate(
+            [np.full(np.size(v), f) for v, f in zip(p_parts, scaling, strict=True)]
+        )
         return np.concatenate(x_parts), np.concatenate(p_parts)
 
     def _bounds(self, tracks: dict[str, list[float]]) -> tuple[np.ndarray, ...]:
@@ -1552,10 +1599,15 @@ class SynthesisSolver:
         best = None  # (theta, verification, status) of the best verified solve
         notes: list[str] = []
         polished = False  # a run-away stall got its tracked re-solve
+        polishing = False  # this solve is that re-solve: it stops once verified
+        reseeded = 0  # tracked rounds continued with fresh tracks after a stall
         while True:
             slots = self.grid_slots(base, extra)
             x0, p = self._warm(theta, slots, tracks)
             lbx, ubx, lbg, ubg = self._bounds(tracks)
+            if not cold:
+                # the scalings of the solve continued (its x and multipliers are in them)
+                p = np.where(self._p_scaling, sol["p"], p)
             args = dict(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
             if not cold:
                 # re-solve on the refined grid, warm-started from the previous primal-dual point
@@ -1568,7 +1620,9 @@ class SynthesisSolver:
                 args.update(x0=xw, lam_x0=lxw, lam_g0=lgw)
             # the reserved slots join the NLP once refinement frequencies or tracks exist
             full = bool(extra) or any(tracks.values())
-            sol, st = self._call(any(tracks.values()), cold, args, full)
+            sol, st = self._call(any(tracks.values()), cold, args, full, polishing)
+            sol["p"] = p
+            polishing = False
             status = st.get("return_status", "unknown")
 
             iters += int(st.get("iter_count", 0))
@@ -1621,6 +1675,22 @@ class SynthesisSolver:
                 best = (theta.copy(), ver, status)
             if converged:
                 last_ok = (theta.copy(), sol)
+            elif (
+                any(tracks.values())
+                and ver.verified
+                and reseeded < opts.restarts
+                and self._runaway(K) is None
+            ):
+                # a tracked round stalled with a verified iterate, typically on its way to
+                # another optimum: its tracks have gone stale (peaks moved, merged or
+                # appeared), so they are seeded again from the iterate's exact response and
+                # the round goes on warm from there (measured on the paper-size problem: 4
+                # of 4 such starts then converge, 3 of them to a better optimum)
+                reseeded += 1
+                tracks = self._seed_tracks(K, ver)
+                history[-1]["reseed"] = "tracks re-seeded at the stalled, verified iterate"
+                cold = False
+                continue
             elif any(tracks.values()) and last_ok is not None and not tracking_off:
                 # a tracked round stalled: back to the last converged point, and refine by
                 # grid points only (the clusters at its peaks are already on the grid)
@@ -1644,7 +1714,7 @@ class SynthesisSolver:
                 if not polished and use_tracks and ver.closed_loop_stable and not ver.verified:
                     # one warm re-solve with the stalled iterate's exact peaks tracked, so
                     # that the start reports a verified controller of that valley
-                    polished = True
+                    polished = polishing = True
                     tracks = self._seed_tracks(K, ver)
                     extra = self._with_peak_clusters(K, extra)
                     history[-1]["polish"] = "tracked warm re-solve from the stalled iterate"
