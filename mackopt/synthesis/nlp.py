@@ -1398,7 +1398,8 @@ class SynthesisSolver:
         reference frequencies of the tracked peaks (rad/s, per requirement name). Sets
         ``_p_scaling``: the entries of p that scale unknowns or rows (the epigraph level,
         Gramian and certificate scalings), which a warm re-solve keeps from the solve it
-        continues so that its primal-dual point stays consistent."""
+        continues so that its primal-dual point stays consistent; the row scale of the
+        lifted responses follows the slot frequencies and is recomputed."""
         prob = self.problem
         K = self.controller(theta0)
         x_parts = [np.asarray(theta0, float)]
@@ -1684,8 +1685,9 @@ class SynthesisSolver:
                 # a tracked round stalled with a verified iterate, typically on its way to
                 # another optimum: its tracks have gone stale (peaks moved, merged or
                 # appeared), so they are seeded again from the iterate's exact response and
-                # the round goes on warm from there (measured on the paper-size problem: 4
-                # of 4 such starts then converge, 3 of them to a better optimum)
+                # the round goes on warm from there (measured on the paper-size problem,
+                # before warm re-solves kept their scalings: starts 26, 60, 74 and 77 then
+                # converged, three of them to a better optimum, 1.19495 against 1.23-1.25)
                 reseeded += 1
                 tracks = self._seed_tracks(K, ver)
                 history[-1]["reseed"] = "tracks re-seeded at the stalled, verified iterate"
