@@ -1108,8 +1108,8 @@ class SynthesisSolver:
             return None
 
         def test(x: np.ndarray) -> bool:
-            theta = x[idx]
-            return self._acceptable(theta) and verify(self.problem, self.controller(theta)).verified
+            # verify checks closed-loop (and controller) stability itself, with the margin
+            return verify(self.problem, self.controller(x[idx])).verified
 
         return test
 
@@ -1674,13 +1674,14 @@ class SynthesisSolver:
             converged = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
             if ver.verified and (best is None or ver.objective < best[1].objective):
                 best = (theta.copy(), ver, status)
+            runaway = None if converged else self._runaway(K)
             if converged:
                 last_ok = (theta.copy(), sol)
             elif (
                 any(tracks.values())
                 and ver.verified
                 and reseeded < opts.restarts
-                and self._runaway(K) is None
+                and runaway is None
             ):
                 # a tracked round stalled with a verified iterate, typically on its way to
                 # another optimum: its tracks have gone stale (peaks moved, merged or
@@ -1707,7 +1708,6 @@ class SynthesisSolver:
             if use_tracks and ver.closed_loop_stable and converged and (bad or new):
                 seeds = self._seed_tracks(K, ver)
             history[-1]["tracked"] = {k: [float(w) for w in v] for k, v in seeds.items() if v}
-            runaway = None if converged else self._runaway(K)
             if runaway is not None:
                 # a restart from the initial controller would run the same way
                 history[-1]["diagnosis"] = runaway
