@@ -517,3 +517,42 @@ def test_until_verified_solve_stops_at_a_verified_start_and_only_that_call():
     np.testing.assert_allclose(sol["x"][: st.n_params], theta0, rtol=0, atol=1e-12)
     sol, stats = solver._call(False, True, args, full=False)
     assert stats["return_status"] != "Stopped_Verified" and stats["iter_count"] > 5
+
+
+def test_a_start_reports_its_best_verified_solve():
+    """The last solve's controller unless an earlier one was verified and the last is not,
+    or is worse (Fb4z start 0 of session 10: a verified 0.35663 after its first restart,
+    then 0.35997 after the polish)."""
+    from types import SimpleNamespace
+
+    from mackopt.synthesis.nlp import _reported
+
+    good = SimpleNamespace(verified=True, objective=0.35663)
+    worse = SimpleNamespace(verified=True, objective=0.35997)
+    bad = SimpleNamespace(verified=False, objective=0.30)
+    best = (np.array([1.0]), good, "Maximum_Iterations_Exceeded")
+    assert _reported(np.array([2.0]), worse, "Stopped_Verified", best) is best
+    assert _reported(np.array([2.0]), bad, "Diverged_Infeasibility", best) is best
+    last = _reported(np.array([2.0]), SimpleNamespace(verified=True, objective=0.3), "S", best)
+    assert last[2] == "S" and last[0][0] == 2.0
+    assert _reported(np.array([2.0]), bad, "D", None)[1] is bad
+
+
+def test_grid_gap_is_an_exact_norm_far_above_its_bound():
+    """``_grid_gap``: an exact H-infinity constraint norm above GAP_FACTOR times its bound
+    (checked against SLICOT's norm of the same closed-loop channel)."""
+    from mackopt.synthesis.nlp import GAP_FACTOR
+    from mackopt.synthesis.verify import hinf_norm, verify
+
+    plant = small_noise_amplifier().plant()
+    st = ControllerStructure("tridiagonal", 2, 1, 1, True)
+    base = SynthesisSolver(SynthesisProblem(plant, st, [Requirement("h2", "z1")]))
+    K = base.controller(base.initial_point(0))
+    norm = hinf_norm(plant.closed_loop_channel(K, "S"))[0]
+    for factor, expect in ((1.5 * GAP_FACTOR, True), (0.7 * GAP_FACTOR, False)):
+        req = Requirement("hinf", "S", role="constraint", bound=norm / factor)
+        prob = SynthesisProblem(plant, st, [Requirement("h2", "z1"), req])
+        solver = SynthesisSolver(prob)
+        ver = verify(prob, K)
+        assert ver.norms[req.name] == pytest.approx(norm, rel=1e-9)
+        assert solver._grid_gap(ver) is expect

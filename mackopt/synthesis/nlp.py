@@ -612,6 +612,20 @@ class _Divergence(ca.Callback):
         return [1 if self.stopped else 0]
 
 
+#: a stalled iterate whose exact H-infinity norm exceeds its bound by this factor exploits
+#: a gap of the grid (a closed-loop resonance between grid points)
+GAP_FACTOR = 2.0
+
+
+def _reported(theta: np.ndarray, ver: Verification, status: str, best: tuple | None) -> tuple:
+    """(theta, verification, status) a start reports: its last solve's, unless an earlier
+    solve gave a verified controller and the last one is not verified or is worse (a start
+    reports the best verified controller of all its solves)."""
+    if best is not None and (not ver.verified or best[1].objective < ver.objective):
+        return best
+    return theta, ver, status
+
+
 def _lft_response(P11: CMat, P12: CMat, P21: CMat, P22: CMat, Kjw: CMat) -> CMat:
     """Closed-loop response P11 + P12 K (I - P22 K)^-1 P21 (positive feedback u = K y)."""
     ny = P22.shape[0]
@@ -1112,6 +1126,17 @@ class SynthesisSolver:
             return verify(self.problem, self.controller(x[idx])).verified
 
         return test
+
+    def _grid_gap(self, ver: Verification) -> bool:
+        """The verified iterate exploits a gap of the frequency grid: an exact H-infinity
+        constraint norm above ``GAP_FACTOR`` times its bound (a lightly damped closed-loop
+        resonance between grid points; measured on Fb4z's run-away starts: ||0.5 S|| =
+        103-196 against 1, where a tracked polish from the iterate diverges)."""
+        return any(
+            ver.norms.get(r.name, 0.0) > GAP_FACTOR * r.bound
+            for r, _b, _g in self._hinf
+            if r.role == "constraint" and r.bound is not None
+        )
 
     def _runaway_theta(self, x: np.ndarray) -> bool:
         """Mid-solve test of the watch: the controller of iterate ``x`` has run away."""
@@ -1713,6 +1738,18 @@ class SynthesisSolver:
                 history[-1]["diagnosis"] = runaway
                 if runaway not in notes:
                     notes.append(runaway)
+                if self._grid_gap(ver) and restarts < opts.restarts and ver.closed_loop_stable:
+                    # the run-away iterate also exploits a gap of the grid (an exact norm far
+                    # above its bound: a closed-loop resonance between grid points), which a
+                    # tracked polish cannot repair from there: restart with its peaks on the
+                    # grid, as for any grid-gap stall
+                    history[-1]["diagnosis_gap"] = "exact norm far above its bound"
+                    extra = self._with_peak_clusters(K, extra)
+                    tracks = {}
+                    theta = np.asarray(theta0, float)
+                    restarts += 1
+                    cold = True
+                    continue
                 if not polished and use_tracks and ver.closed_loop_stable and not ver.verified:
                     # one warm re-solve with the stalled iterate's exact peaks tracked, so
                     # that the start reports a verified controller of that valley
@@ -1753,9 +1790,7 @@ class SynthesisSolver:
             # cold start from the converged point stalled more often (3 of 7 against 1 of 7)
             cold = False
         assert ver is not None
-        if not ver.verified and best is not None:
-            # a later solve lost a verified controller: report the best verified one
-            theta, ver, status = best
+        theta, ver, status = _reported(theta, ver, status, best)
         constraints = {
             r.name: ver.norms[r.name] for r in prob.requirements if r.role == "constraint"
         }
