@@ -1733,24 +1733,24 @@ class SynthesisSolver:
             if use_tracks and ver.closed_loop_stable and converged and (bad or new):
                 seeds = self._seed_tracks(K, ver)
             history[-1]["tracked"] = {k: [float(w) for w in v] for k, v in seeds.items() if v}
+            # a run-away iterate that also exploits a gap of the grid (an exact norm far above
+            # its bound: a closed-loop resonance between grid points) cannot be repaired by a
+            # tracked polish from there: it is restarted like any grid-gap stall (and
+            # polished once no restart is left)
+            gap = (
+                runaway is not None
+                and restarts < opts.restarts
+                and ver.closed_loop_stable
+                and self._grid_gap(ver)
+            )
             if runaway is not None:
-                # a restart from the initial controller would run the same way
+                # otherwise a restart from the initial controller would run the same way
                 history[-1]["diagnosis"] = runaway
                 if runaway not in notes:
                     notes.append(runaway)
-                if self._grid_gap(ver) and restarts < opts.restarts and ver.closed_loop_stable:
-                    # the run-away iterate also exploits a gap of the grid (an exact norm far
-                    # above its bound: a closed-loop resonance between grid points), which a
-                    # tracked polish cannot repair from there: restart with its peaks on the
-                    # grid, as for any grid-gap stall
+                if gap:
                     history[-1]["diagnosis_gap"] = "exact norm far above its bound"
-                    extra = self._with_peak_clusters(K, extra)
-                    tracks = {}
-                    theta = np.asarray(theta0, float)
-                    restarts += 1
-                    cold = True
-                    continue
-                if not polished and use_tracks and ver.closed_loop_stable and not ver.verified:
+                elif not polished and use_tracks and ver.closed_loop_stable and not ver.verified:
                     # one warm re-solve with the stalled iterate's exact peaks tracked, so
                     # that the start reports a verified controller of that valley
                     polished = polishing = True
@@ -1761,7 +1761,7 @@ class SynthesisSolver:
                     continue
             if (
                 not converged
-                and runaway is None
+                and (runaway is None or gap)
                 and restarts < opts.restarts
                 and ver.closed_loop_stable
             ):
