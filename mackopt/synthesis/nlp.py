@@ -1117,9 +1117,8 @@ class SynthesisSolver:
         """Mid-solve test ``x -> bool`` (x: the variant's unknowns, ``kx`` their indices in
         the full NLP, None: all): the iterate's controller passes the exact verification."""
         npar = self.structure.n_params
+        # the controller parameters are the NLP's first unknowns and no variant drops them
         idx = np.arange(npar) if kx is None else np.flatnonzero(np.asarray(kx) < npar)
-        if idx.size != npar:
-            return None
 
         def test(x: np.ndarray) -> bool:
             # verify checks closed-loop (and controller) stability itself, with the margin
@@ -1128,7 +1127,7 @@ class SynthesisSolver:
         return test
 
     def _grid_gap(self, ver: Verification) -> bool:
-        """The verified iterate exploits a gap of the frequency grid: an exact H-infinity
+        """The iterate of ``ver`` exploits a gap of the frequency grid: an exact H-infinity
         constraint norm above ``GAP_FACTOR`` times its bound (a lightly damped closed-loop
         resonance between grid points; measured on Fb4z's run-away starts: ||0.5 S|| =
         103-196 against 1, where a tracked polish from the iterate diverges)."""
@@ -1631,11 +1630,10 @@ class SynthesisSolver:
             slots = self.grid_slots(base, extra)
             x0, p = self._warm(theta, slots, tracks)
             lbx, ubx, lbg, ubg = self._bounds(tracks)
-            if not cold:
-                # the scalings of the solve continued (its x and multipliers are in them)
-                p = np.where(self._p_scaling, sol["p"], p)
             args = dict(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
             if not cold:
+                # the scalings of the solve continued (its x and multipliers are in them)
+                p = args["p"] = np.where(self._p_scaling, sol["p"], p)
                 # re-solve on the refined grid, warm-started from the previous primal-dual point
                 xw, lxw, lgw = self._reset_tracks(sol["x"], sol["lam_x"], sol["lam_g"])
                 if self._grid_call is not None and self._nlift:
