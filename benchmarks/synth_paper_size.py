@@ -29,7 +29,9 @@ Run (from the repository root)::
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python benchmarks/synth_paper_size.py
     PYTHONPATH=. python benchmarks/synth_paper_size.py --quick      # smoke check, < 3 min
 
-The table goes to stdout, progress lines to stderr, all figures as JSON to ``--out``.
+The table goes to stdout, progress lines to stderr, all figures as JSON to ``--out``, with
+one record per start (IPOPT status, objective, final parameters ``theta``, ``notes`` and the
+per-solve ``history`` of :class:`mackopt.synthesis.nlp.StartResult`).
 """
 
 from __future__ import annotations
@@ -158,6 +160,9 @@ def one_core_loop(
                 time_s=float(res.time_s),
                 constraints={k2: float(v) for k2, v in res.constraints.items()},
                 messages=list(res.verification.messages),
+                notes=list(res.notes),
+                theta=np.asarray(res.theta).tolist(),
+                history=res.history,
             )
         except Exception as exc:  # a failing start is a result, not a crash
             rec.update(status="error", error=f"{type(exc).__name__}: {exc}", verified=False)
@@ -229,6 +234,9 @@ def batch_run(problem: SynthesisProblem, n: int, seed: int, jobs: int, verbose: 
                 "iterations": r.get("iterations"),
                 "time_s": r.get("time_s"),
                 "runaway": ran_away(r),
+                "notes": r.get("notes"),
+                "theta": r.get("theta"),
+                "history": r.get("history"),
             }
             for r in recs
         ],
