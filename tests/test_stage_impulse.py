@@ -65,3 +65,56 @@ def test_unfinished_or_other_run_is_refused(tmp_path, stage_impulse):
     third = _run(tmp_path / "c", fingerprint="xyz")
     with pytest.raises(SystemExit, match="another run"):
         stage_impulse.stage(third, tmp_path / "staging")
+
+
+STAGING = MODELS / "staging"
+STAGED = sorted(p.parent.parent for p in STAGING.glob("*/impulse/impulse.npz"))
+
+
+@pytest.mark.skipif(not STAGED, reason="no staged impulse runs")
+@pytest.mark.parametrize("run", STAGED, ids=lambda p: p.name)
+def test_staged_runs_match_the_shipped_layout(run):
+    """Each staged run (current default, 32 sponge cells) has the shipped data's outputs,
+    inputs, probes and sensor positions, so make_mack45.py can replace the shipped files."""
+    from mackopt.flow.mesh import Mesh, mesh_profile
+    from mackopt.flow.ns2d import NSOperator
+    from mackopt.flow.sweep import load_responses
+
+    imp = load_impulse(run / "impulse" / "impulse.npz")
+    ref = load_responses(MODELS / "mack45_responses.npz")
+    meta = json.loads(str(np.load(run / "impulse" / "impulse.npz")["meta"]))
+    cfg = mesh_profile("default")
+    assert imp["profile"] == "default" and cfg.nx_sponge == 32
+    assert meta["n"] == NSOperator(Mesh.build(cfg)).n  # the current default's unknowns
+    assert imp["outputs"] == ref["outputs"] and imp["inputs"] == ref["inputs"]
+    assert np.allclose(imp["probe_x"], ref["probe_x"])
+    assert np.allclose(imp["sensor_x"], ref["sensor_x"])
+    tag = run.name.removeprefix("flow-paper-default-s32").lstrip("-")
+    if tag:  # the off-design label of the flow case, e.g. "paper[U-5%]"
+        qty, pct = tag.rstrip("0123456789+-"), tag[len(tag.rstrip("0123456789+-")) :]
+        assert imp["case"] == f"paper[{qty}{float(pct):+g}%]"
+    else:
+        assert imp["case"] == "paper" and imp["dt"] == 2.0
+
+
+def test_staged_nominal_run_agrees_with_direct_solves():
+    """Issue 5's two paths on the current default: the transform of the staged nominal run
+    against direct sparse LU solves at F = 0.24 and 0.30 (`mackopt flow responses --profile
+    default --omegas 0.24,0.3 --probes 60`, staged beside it): within 2e-4 of each channel's
+    peak at the sensors (measured 1.2e-5) and 1e-3 at the probes (2.1e-4), as the shipped
+    data's test asks of its 20 frequencies."""
+    from mackopt.flow.impulse import frequency_responses
+    from mackopt.flow.sweep import load_responses
+
+    run = STAGING / "flow-paper-default-s32" / "impulse" / "impulse.npz"
+    direct = STAGING / "flow-paper-default-s32-direct-responses.npz"
+    if not (run.is_file() and direct.is_file()):
+        pytest.skip("nominal run or its direct solves not staged")
+    imp, d = load_impulse(run), load_responses(direct)
+    assert d["profile"] == "default" and d["outputs"] == imp["outputs"]
+    Ti = frequency_responses(imp, d["omegas"])
+    peak = np.abs(frequency_responses(imp, np.linspace(0.01, 0.5, 99))).max(axis=0)
+    err = np.abs(Ti - d["T"]) / peak
+    sensors = [i for i, o in enumerate(d["outputs"]) if not o.startswith("probe")]
+    assert err[:, sensors].max() < 2e-4
+    assert err.max() < 1e-3
