@@ -6,7 +6,10 @@ linearized Navier-Stokes model (docs/paper-comparison.md):
 
 (The shipped files were made when ``default`` had 16 outlet-sponge cells, n = 388 416; since
 session 9 it has 32, n = 396 032, which removes a reflection at the outlet: docs/flow-ns.md
-finding 4. The same commands on the current default make the next version of the files.)
+finding 4. The same commands on the current default make the next version of the files;
+those runs are kept in models/staging/ by models/stage_impulse.py, and this script reads a
+staged directory as it reads the run's: ``python models/make_mack45.py
+models/staging/flow-paper-default-s32``.)
 
 ROM sets (mack45_feedback.npz, mack45_feedforward.npz): `mackopt ident` of the run's
 DATA files (data-feedback.npz: y = y_fb; data-feedforward.npz: y = y_ff; z1..z6; bilinear
