@@ -44,10 +44,8 @@ def stage(run: Path, out: Path) -> Path:
     old = dst / "impulse.npz"
     if old.is_file():
         with np.load(old) as d:
-            same = str(d["fingerprint"]) == str(arrays["fingerprint"]) and float(d["dt"]) == float(
-                arrays["dt"]
-            )
-        if not same:
+            prev = (str(d["fingerprint"]), float(d["dt"]))
+        if prev != (str(arrays["fingerprint"]), float(arrays["dt"])):
             raise SystemExit(f"{dst} holds another run (fingerprint or dt differ)")
     dst.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(dst / "impulse.npz", **arrays)

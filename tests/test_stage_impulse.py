@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -71,28 +72,37 @@ STAGING = MODELS / "staging"
 STAGED = sorted(p.parent.parent for p in STAGING.glob("*/impulse/impulse.npz"))
 
 
-@pytest.mark.skipif(not STAGED, reason="no staged impulse runs")
-@pytest.mark.parametrize("run", STAGED, ids=lambda p: p.name)
-def test_staged_runs_match_the_shipped_layout(run):
-    """Each staged run (current default, 32 sponge cells) has the shipped data's outputs,
-    inputs, probes and sensor positions, so make_mack45.py can replace the shipped files."""
+@pytest.fixture(scope="module")
+def default_unknowns() -> int:
+    """Unknowns of the current default profile (32 sponge cells)."""
     from mackopt.flow.mesh import Mesh, mesh_profile
     from mackopt.flow.ns2d import NSOperator
+
+    cfg = mesh_profile("default")
+    assert cfg.nx_sponge == 32
+    return NSOperator(Mesh.build(cfg)).n
+
+
+@pytest.mark.skipif(not STAGED, reason="no staged impulse runs")
+@pytest.mark.parametrize("run", STAGED, ids=lambda p: p.name)
+def test_staged_runs_match_the_shipped_layout(run, default_unknowns):
+    """Each staged run (current default) has the shipped data's outputs, inputs, probes
+    and sensor positions, so make_mack45.py can replace the shipped files."""
     from mackopt.flow.sweep import load_responses
 
-    imp = load_impulse(run / "impulse" / "impulse.npz")
+    path = run / "impulse" / "impulse.npz"
+    imp = load_impulse(path)
+    with np.load(path) as z:
+        meta = json.loads(str(z["meta"]))
     ref = load_responses(MODELS / "mack45_responses.npz")
-    meta = json.loads(str(np.load(run / "impulse" / "impulse.npz")["meta"]))
-    cfg = mesh_profile("default")
-    assert imp["profile"] == "default" and cfg.nx_sponge == 32
-    assert meta["n"] == NSOperator(Mesh.build(cfg)).n  # the current default's unknowns
+    assert imp["profile"] == "default" and meta["n"] == default_unknowns
     assert imp["outputs"] == ref["outputs"] and imp["inputs"] == ref["inputs"]
     assert np.allclose(imp["probe_x"], ref["probe_x"])
     assert np.allclose(imp["sensor_x"], ref["sensor_x"])
-    tag = run.name.removeprefix("flow-paper-default-s32").lstrip("-")
-    if tag:  # the off-design label of the flow case, e.g. "paper[U-5%]"
-        qty, pct = tag.rstrip("0123456789+-"), tag[len(tag.rstrip("0123456789+-")) :]
-        assert imp["case"] == f"paper[{qty}{float(pct):+g}%]"
+    m = re.fullmatch(r"flow-paper-default-s32(?:-(U|rho)([+-]\d+))?", run.name)
+    assert m, run.name
+    if m[1]:  # an off-design run: its flow case's label, e.g. "paper[U-5%]"
+        assert imp["case"] == f"paper[{m[1]}{int(m[2]):+d}%]"
     else:
         assert imp["case"] == "paper" and imp["dt"] == 2.0
 
