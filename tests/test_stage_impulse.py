@@ -109,10 +109,10 @@ def test_staged_runs_match_the_shipped_layout(run, default_unknowns):
 
 def test_staged_nominal_run_agrees_with_direct_solves():
     """Issue 5's two paths on the current default: the transform of the staged nominal run
-    against direct sparse LU solves at F = 0.24 and 0.30 (`mackopt flow responses --profile
-    default --omegas 0.24,0.3 --probes 60`, staged beside it): within 2e-4 of each channel's
-    peak at the sensors (measured 1.2e-5) and 1e-3 at the probes (2.1e-4), as the shipped
-    data's test asks of its 20 frequencies."""
+    against direct sparse LU solves at 20 frequencies (`mackopt flow responses --profile
+    default --f-range 0.02 0.4 20 --probes 60`, staged beside it), with the bounds of the
+    shipped data's test: within 2e-4 of each channel's peak at the sensors and 1e-3 at the
+    probes, and pointwise within 1 % at the sensors in the amplified band F in [0.2, 0.3]."""
     from mackopt.flow.impulse import frequency_responses
     from mackopt.flow.sweep import load_responses
 
@@ -126,5 +126,9 @@ def test_staged_nominal_run_agrees_with_direct_solves():
     peak = np.abs(frequency_responses(imp, np.linspace(0.01, 0.5, 99))).max(axis=0)
     err = np.abs(Ti - d["T"]) / peak
     sensors = [i for i, o in enumerate(d["outputs"]) if not o.startswith("probe")]
+    assert d["omegas"].size == 20
     assert err[:, sensors].max() < 2e-4
     assert err.max() < 1e-3
+    band = (d["omegas"] >= 0.2) & (d["omegas"] <= 0.3)
+    rel = np.abs(Ti - d["T"])[band][:, sensors] / np.abs(d["T"])[band][:, sensors]
+    assert rel.max() < 0.01
