@@ -90,10 +90,8 @@ def test_staged_runs_match_the_shipped_layout(run, default_unknowns):
     and sensor positions, so make_mack45.py can replace the shipped files."""
     from mackopt.flow.sweep import load_responses
 
-    path = run / "impulse" / "impulse.npz"
-    imp = load_impulse(path)
-    with np.load(path) as z:
-        meta = json.loads(str(z["meta"]))
+    imp = load_impulse(run / "impulse" / "impulse.npz")
+    meta = json.loads(str(imp["meta"]))  # load_impulse keeps every array but q_last
     ref = load_responses(MODELS / "mack45_responses.npz")
     assert imp["profile"] == "default" and meta["n"] == default_unknowns
     assert imp["outputs"] == ref["outputs"] and imp["inputs"] == ref["inputs"]
