@@ -4,12 +4,14 @@ linearized Navier-Stokes model (docs/paper-comparison.md):
     mackopt flow impulse --profile default --dt 2 --samples 1600 --probes 60
     python models/make_mack45.py results/flow-paper-default
 
-(The shipped files were made when ``default`` had 16 outlet-sponge cells, n = 388 416; since
-session 9 it has 32, n = 396 032, which removes a reflection at the outlet: docs/flow-ns.md
-finding 4. The same commands on the current default make the next version of the files;
-those runs are kept in models/staging/ by models/stage_impulse.py, and this script reads a
-staged directory as it reads the run's: ``python models/make_mack45.py
-models/staging/flow-paper-default-s32``.)
+The shipped files were made this way from the runs kept in models/impulse_runs/ (the
+current default profile, 32 outlet-sponge cells, n = 396 032; kept without their solver
+state by models/stage_impulse.py), which this script reads as it reads a run's directory:
+
+    python models/make_mack45.py models/impulse_runs/flow-paper-default-s32
+    python models/make_mack45.py models/impulse_runs/flow-paper-default-s32-U-5 --off-design U-5
+
+(and U+5, rho-5, rho+5), reproducing them (tests/test_stage_impulse.py).
 
 ROM sets (mack45_feedback.npz, mack45_feedforward.npz): `mackopt ident` of the run's
 DATA files (data-feedback.npz: y = y_fb; data-feedforward.npz: y = y_ff; z1..z6; bilinear

@@ -2,18 +2,20 @@
 restart state, so that the models/ files can be made from it on another machine:
 
     python models/stage_impulse.py results/flow-paper-default-s32
-    python models/make_mack45.py models/staging/flow-paper-default-s32      # later
+    python models/make_mack45.py models/impulse_runs/flow-paper-default-s32
 
 Why: a default-profile impulse run takes 40-75 min of one core (docs/flow-ns.md), and the
 five runs behind models/mack45_* (nominal, +-5 % U_inf and rho_inf) do not fit one working
-session next to the direct frequency solves that check them. A staged run is the run's
+session next to the direct frequency solves that check them. They are kept in
+models/impulse_runs/ (7 MB), the raw data the shipped ROM sets and frequency data are made
+from (tests/test_stage_impulse.py checks that they are). A kept run is the run's
 ``impulse/impulse.npz`` (raw samples ``Y[out, in, k]``, names, positions, the model's
 fingerprint, timings) without ``q_last`` (the solver state, 396 032 complex values on
 the default profile, only needed to extend the run), written compressed, plus
 ``impulse.json`` and the DATA files ``data-feedback.npz`` / ``data-feedforward.npz``
-when present. ``make_mack45.py`` reads the staged directory as it reads the run's.
+when present. ``make_mack45.py`` reads the kept directory as it reads the run's.
 
-    python models/stage_impulse.py RUN_DIR [--out models/staging]
+    python models/stage_impulse.py RUN_DIR [--out models/impulse_runs]
 
 A run writes impulse.npz only when it has finished (until then it has only its restart
 file state.npz), so an unfinished run is refused for want of it; so is a target directory
@@ -58,7 +60,8 @@ def stage(run: Path, out: Path) -> Path:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("run", type=Path, help="output directory of `mackopt flow impulse`")
-    p.add_argument("--out", type=Path, default=here / "staging", help="default models/staging")
+    p.add_argument("--out", type=Path, default=here / "impulse_runs",
+                   help="default models/impulse_runs")  # fmt: skip
     a = p.parse_args(argv)
     dst = stage(a.run, a.out)
     kb = sum(f.stat().st_size for f in dst.iterdir()) / 1e3

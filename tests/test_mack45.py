@@ -33,7 +33,7 @@ def test_shipped_rom_sets_and_their_provenance(setup):
     prov = rs.provenance
     src = prov["data"]
     assert src["tool"] == "mackopt flow impulse" and src["profile"] == "default"
-    assert src["n"] == 388416 and src["dt"] == 2.0 and src["samples"] == 1600
+    assert src["n"] == 396032 and src["dt"] == 2.0 and src["samples"] == 1600
     assert src["commit"] and "flow impulse" in src["command"]
     assert "make_mack45.py" in prov["command"]
     ident = rs.meta["identification"]

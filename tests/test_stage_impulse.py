@@ -1,4 +1,5 @@
-"""models/stage_impulse.py: a finished impulse run kept without its restart state."""
+"""models/stage_impulse.py: a finished impulse run kept without its restart state; the kept
+runs in models/impulse_runs are the sources of the shipped Mach 4.5 files."""
 
 from __future__ import annotations
 
@@ -43,8 +44,8 @@ def _run(root: Path, fingerprint: str = "abc", dt: float = 2.0) -> Path:
 
 def test_staged_run_reads_as_the_run_without_its_state(tmp_path, stage_impulse):
     run = _run(tmp_path)
-    dst = stage_impulse.stage(run, tmp_path / "staging")
-    assert dst == tmp_path / "staging" / "flow-run" / "impulse"
+    dst = stage_impulse.stage(run, tmp_path / "kept")
+    assert dst == tmp_path / "kept" / "flow-run" / "impulse"
     a, b = load_impulse(run / "impulse" / "impulse.npz"), load_impulse(dst / "impulse.npz")
     assert set(a) == set(b)
     for k in a:
@@ -53,23 +54,26 @@ def test_staged_run_reads_as_the_run_without_its_state(tmp_path, stage_impulse):
         assert "q_last" not in d.files
     assert (dst / "impulse.json").is_file() and (dst / "data-feedback.npz").is_file()
     assert not (dst / "data-feedforward.npz").exists()
-    stage_impulse.stage(run, tmp_path / "staging")  # the same run again: allowed
+    stage_impulse.stage(run, tmp_path / "kept")  # the same run again: allowed
 
 
 def test_unfinished_or_other_run_is_refused(tmp_path, stage_impulse):
     run = _run(tmp_path)
     (run / "impulse" / "impulse.npz").unlink()  # a run in progress has only state.npz
     with pytest.raises(SystemExit, match="not a finished"):
-        stage_impulse.stage(run, tmp_path / "staging")
+        stage_impulse.stage(run, tmp_path / "kept")
     other = _run(tmp_path / "b")
-    stage_impulse.stage(other, tmp_path / "staging")
+    stage_impulse.stage(other, tmp_path / "kept")
     third = _run(tmp_path / "c", fingerprint="xyz")
     with pytest.raises(SystemExit, match="another run"):
-        stage_impulse.stage(third, tmp_path / "staging")
+        stage_impulse.stage(third, tmp_path / "kept")
 
 
-STAGING = MODELS / "staging"
-STAGED = sorted(p.parent.parent for p in STAGING.glob("*/impulse/impulse.npz"))
+RUNS = MODELS / "impulse_runs"
+KEPT = sorted(p.parent.parent for p in RUNS.glob("*/impulse/impulse.npz"))
+SHIPPED = {"": "mack45_responses.npz"} | {
+    f"-{t}": f"mack45_responses_{t}.npz" for t in ("U-5", "U+5", "rho-5", "rho+5")
+}
 
 
 @pytest.fixture(scope="module")
@@ -83,50 +87,37 @@ def default_unknowns() -> int:
     return NSOperator(Mesh.build(cfg)).n
 
 
-@pytest.mark.skipif(not STAGED, reason="no staged impulse runs")
-@pytest.mark.parametrize("run", STAGED, ids=lambda p: p.name)
-def test_staged_runs_match_the_shipped_layout(run, default_unknowns):
-    """Each staged run (current default) has the shipped data's outputs, inputs, probes
-    and sensor positions, so make_mack45.py can replace the shipped files."""
+def test_every_shipped_mack45_response_file_has_its_kept_run():
+    names = {p.name for p in KEPT}
+    assert names == {f"flow-paper-default-s32{t}" for t in SHIPPED}, names
+
+
+@pytest.mark.parametrize("run", KEPT, ids=lambda p: p.name)
+def test_kept_runs_are_the_sources_of_the_shipped_files(run, default_unknowns):
+    """Each kept run (models/impulse_runs, current default) is the source of its shipped
+    frequency data: the same outputs and positions, and the shipped T is the run's transform
+    (make_mack45.py's OMEGAS) to round-off; the nominal run is also the source of both ROM
+    sets (their provenance's model fingerprint and command)."""
+    from mackopt.flow.impulse import frequency_responses
     from mackopt.flow.sweep import load_responses
+    from mackopt.romset import RomSet
 
     imp = load_impulse(run / "impulse" / "impulse.npz")
     meta = json.loads(str(imp["meta"]))  # load_impulse keeps every array but q_last
-    ref = load_responses(MODELS / "mack45_responses.npz")
+    m = re.fullmatch(r"flow-paper-default-s32(?:-(U|rho)([+-]\d+))?", run.name)
+    assert m, run.name
+    ref = load_responses(MODELS / SHIPPED[run.name.removeprefix("flow-paper-default-s32")])
     assert imp["profile"] == "default" and meta["n"] == default_unknowns
     assert imp["outputs"] == ref["outputs"] and imp["inputs"] == ref["inputs"]
     assert np.allclose(imp["probe_x"], ref["probe_x"])
     assert np.allclose(imp["sensor_x"], ref["sensor_x"])
-    m = re.fullmatch(r"flow-paper-default-s32(?:-(U|rho)([+-]\d+))?", run.name)
-    assert m, run.name
+    T = frequency_responses(imp, ref["omegas"])
+    assert np.abs(T - ref["T"]).max() <= 1e-12 * np.abs(ref["T"]).max()
     if m[1]:  # an off-design run: its flow case's label, e.g. "paper[U-5%]"
         assert imp["case"] == f"paper[{m[1]}{int(m[2]):+d}%]"
-    else:
-        assert imp["case"] == "paper" and imp["dt"] == 2.0
-
-
-def test_staged_nominal_run_agrees_with_direct_solves():
-    """Issue 5's two paths on the current default: the transform of the staged nominal run
-    against direct sparse LU solves at 20 frequencies (`mackopt flow responses --profile
-    default --f-range 0.02 0.4 20 --probes 60`, staged beside it), with the bounds of the
-    shipped data's test: within 2e-4 of each channel's peak at the sensors and 1e-3 at the
-    probes, and pointwise within 1 % at the sensors in the amplified band F in [0.2, 0.3]."""
-    from mackopt.flow.impulse import frequency_responses
-    from mackopt.flow.sweep import load_responses
-
-    run = STAGING / "flow-paper-default-s32" / "impulse" / "impulse.npz"
-    direct = STAGING / "flow-paper-default-s32-direct-responses.npz"
-    if not (run.is_file() and direct.is_file()):
-        pytest.skip("nominal run or its direct solves not staged")
-    imp, d = load_impulse(run), load_responses(direct)
-    assert d["profile"] == "default" and d["outputs"] == imp["outputs"]
-    Ti = frequency_responses(imp, d["omegas"])
-    peak = np.abs(frequency_responses(imp, np.linspace(0.01, 0.5, 99))).max(axis=0)
-    err = np.abs(Ti - d["T"]) / peak
-    sensors = [i for i, o in enumerate(d["outputs"]) if not o.startswith("probe")]
-    assert d["omegas"].size == 20
-    assert err[:, sensors].max() < 2e-4
-    assert err.max() < 1e-3
-    band = (d["omegas"] >= 0.2) & (d["omegas"] <= 0.3)
-    rel = np.abs(Ti - d["T"])[band][:, sensors] / np.abs(d["T"])[band][:, sensors]
-    assert rel.max() < 0.01
+        return
+    assert imp["case"] == "paper" and imp["dt"] == 2.0
+    for setup in ("feedback", "feedforward"):
+        prov = RomSet.load(MODELS / f"mack45_{setup}.npz").provenance
+        assert prov["data"]["fingerprint"] == str(imp["fingerprint"]), setup
+        assert prov["command"] == f"python models/make_mack45.py models/impulse_runs/{run.name}"
