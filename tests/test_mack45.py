@@ -118,9 +118,9 @@ def test_two_independent_paths_agree_on_the_default_profile():
     Crank-Nicolson impulse run (models/mack45_responses.npz) against direct sparse LU
     solves of (i omega I - A) q = B f (models/mack45_direct_responses.npz, `mackopt flow
     responses --profile default --f-range 0.02 0.4 20 --probes 60`) at the 20 common
-    frequencies: within 2e-4 of each channel's peak at the sensors (measured 8e-5) and 1e-3
-    at the probes (4e-4), and pointwise within 1 % at the sensors in the amplified band
-    F in [0.2, 0.3] (6e-4)."""
+    frequencies: within 2e-4 of each channel's peak at the sensors (measured 2.8e-5) and
+    1e-3 at the probes (2.1e-4), and pointwise within 1 % at the sensors in the amplified
+    band F in [0.2, 0.3] (8.7e-4)."""
     d = load_responses(MODELS / "mack45_direct_responses.npz")
     r = load_responses(MODELS / "mack45_responses.npz")
     assert d["profile"] == "default" and r["profile"].startswith("default (CN impulse")
@@ -133,7 +133,7 @@ def test_two_independent_paths_agree_on_the_default_profile():
     sensors = [i for i, o in enumerate(d["outputs"]) if not o.startswith("probe")]
     err = np.abs(Ti - Td) / peak
     assert err[:, sensors].max() < 2e-4
-    assert err.max() < 1e-3  # the probes near the outlet: their records' tails, 5e-3
+    assert err.max() < 1e-3  # the probes near the outlet: their records' tails, 2.8e-3
     band = (d["omegas"] >= 0.2) & (d["omegas"] <= 0.3)
     rel = np.abs(Ti - Td)[band][:, sensors] / np.abs(Td)[band][:, sensors]
     assert rel.max() < 0.01
