@@ -28,9 +28,10 @@ variant multiplies kappa by 10 (a higher |1/W_KS|); its first start is the Fb6z 
 that the variant's optimum is at most Fb6z's objective, as the paper's appendix finds
 (with the first, 5 % ROM sets random starts alone reached a worse local optimum: 0.3725
 vs 0.3570), and its controller poles are bounded (``KS10_MAX_FREQUENCY``: without it the
-solves ran away to fast poles). Measured on the current data, the batch does not show it:
-the solve from that start ends 0.1 % above the S bound, not verified, and the one verified
-start is worse than Fb6z (docs/paper-comparison.md, section 5).
+solves ran away to fast poles). Measured on the current data: the solve from that start
+ends 0.1 % above the S bound, not verified, so the start reports the Fb6z design itself
+(a verified given controller is kept), and no solve verifies below it
+(docs/paper-comparison.md, section 5).
 """
 
 from __future__ import annotations

@@ -63,7 +63,7 @@ class FakeSolver:
         self._k = k
         return np.random.default_rng([seed, k]).normal(size=self.n)
 
-    def solve(self, theta0: np.ndarray) -> FakeResult:
+    def solve(self, theta0: np.ndarray, keep_initial: bool = False) -> FakeResult:
         k, self._k = self._k, None
         self.f.calls.append(k)
         if self.f.delay:

@@ -556,3 +556,48 @@ def test_grid_gap_is_an_exact_norm_far_above_its_bound():
         ver = verify(prob, K)
         assert ver.norms[req.name] == pytest.approx(norm, rel=1e-9)
         assert solver._grid_gap(ver) is expect
+
+
+def test_a_verified_initial_controller_is_kept_when_no_solve_beats_it(monkeypatch):
+    """``solve(keep_initial=True)`` (starts from ``[[starts.initial]]``): when no solve gives
+    a verified controller at least as good, the start reports the given one (status
+    INITIAL_KEPT, with a note) instead of an unverified solve; without the flag it does
+    not. Every controller but the given one is made to fail verification, so that no solve
+    can be verified."""
+    import dataclasses
+
+    from mackopt.synthesis import nlp
+    from mackopt.synthesis.multistart import run_batch
+
+    plant = small_noise_amplifier().plant()
+    st = ControllerStructure("tridiagonal", 2, 1, 1, True)
+    reqs = [
+        Requirement("h2", "z1"),
+        Requirement("hinf", "S", role="constraint", bound=1.0, left_weight=0.5),
+    ]
+    solver = SynthesisSolver(SynthesisProblem(plant, st, reqs))
+    theta0 = solver.initial_point(0, 0)
+    K0 = solver.controller(theta0)
+    ref = nlp.verify(solver.problem, K0)
+    assert ref.verified  # a small random controller meets |S| < 2
+    real = nlp.verify
+
+    def only_k0(problem, K):
+        v = real(problem, K)
+        pairs = zip(nlp.ss_matrices(K), nlp.ss_matrices(K0), strict=True)
+        same = all(np.shape(a) == np.shape(b) and np.allclose(a, b) for a, b in pairs)
+        return v if same else dataclasses.replace(v, verified=False)
+
+    monkeypatch.setattr(nlp, "verify", only_k0)
+    kept = solver.solve(theta0, keep_initial=True)
+    assert kept.verified and kept.ipopt_status == nlp.INITIAL_KEPT
+    np.testing.assert_array_equal(kept.theta, theta0)
+    assert kept.objective == pytest.approx(ref.objective, rel=1e-12)
+    assert any("initial controller" in n for n in kept.notes)
+    plain = solver.solve(theta0)
+    assert not plain.verified and plain.ipopt_status != nlp.INITIAL_KEPT
+    # the batch passes the flag for the user-given starts only
+    lines: list[str] = []
+    batch = run_batch(solver.problem, 2, jobs=1, progress=lines.append, initial=[theta0])
+    assert [r["ipopt_status"] == nlp.INITIAL_KEPT for r in batch.records] == [True, False]
+    assert "verified (the given initial controller" in next(x for x in lines if "start 0" in x)

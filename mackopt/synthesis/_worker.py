@@ -24,6 +24,11 @@ from typing import Any
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 """Environment variables set to 1 in worker processes (one solve per core)."""
 
+INITIAL_KEPT = "Initial_Controller_Kept"
+"""``ipopt_status`` of a start from a user-given initial controller that reports that
+controller: it passed the exact verification and no verified solve was better
+(``SynthesisSolver.solve(keep_initial=True)``, which :func:`run_start` asks for such starts)."""
+
 _CACHE_SIZE = 4
 _CACHE: OrderedDict[tuple, Any] = OrderedDict()
 _CACHE_LOCK = threading.Lock()
@@ -102,7 +107,8 @@ def run_start(solver: Any, k: int, theta0: Any, seed: int, origin: str) -> dict:
             theta0 = solver.initial_point(k, seed)
         theta0 = np.asarray(theta0, dtype=float)
         rec["theta0"] = theta0.tolist()
-        res = solver.solve(theta0)
+        # a user-given initial controller is itself a candidate (SynthesisSolver.solve)
+        res = solver.solve(theta0, keep_initial=origin == "initial")
         d = res.to_dict() if hasattr(res, "to_dict") else dict(res)
         for key in ("start", "status", "origin", "seed", "theta0"):
             d.pop(key, None)

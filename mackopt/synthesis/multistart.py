@@ -5,7 +5,9 @@ and keeps the best verified controller, like systune's ``RandomStart``:
 
 * start ``k`` begins at the ``k``-th user-given initial controller, for ``k`` below their
   number, and at the solver's random point ``solver.initial_point(k, seed)`` otherwise, so
-  the same problem, seed and initial controllers always give the same starts;
+  the same problem, seed and initial controllers always give the same starts; a start
+  from a user-given controller that passes the exact verification never reports a worse
+  (or unverified) one: without a better verified solve it reports that controller;
 * ``jobs=1`` runs in this process; ``jobs>1`` (default: all cores) runs a
   ``ProcessPoolExecutor`` ("forkserver" processes, else "spawn"; one BLAS/OpenMP
   thread each) whose workers build the solver once and reuse it;
@@ -354,6 +356,8 @@ def _format_line(rec: dict, done: int, total: int) -> str:
     text = f"objective {obj:.6g}" if obj is not None else f"objective {rec.get('objective')}"
     if rec.get("verified"):
         text += " verified"
+        if rec.get("ipopt_status") == _worker.INITIAL_KEPT:
+            text += " (the given initial controller: no verified solve improved on it)"
     else:
         text += " NOT verified"
         status = rec.get("ipopt_status")
@@ -700,7 +704,9 @@ def run_batch(
         True: one line per finished start on stderr; a callable receives the lines.
     solver_factory:
         ``factory(problem)`` returns an object with ``initial_point(k, seed)`` and
-        ``solve(theta0) -> StartResult``; default :class:`mackopt.synthesis.nlp.SynthesisSolver`.
+        ``solve(theta0, keep_initial=False) -> StartResult`` (``keep_initial=True`` for the
+        starts from ``initial``: a verified initial controller is itself a candidate);
+        default :class:`mackopt.synthesis.nlp.SynthesisSolver`.
         It must be picklable (a module-level class or function) for jobs > 1 and Dask.
     retry_errors:
         On resume, re-run the starts whose record has ``status = "error"``.

@@ -31,6 +31,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
+from ._worker import INITIAL_KEPT
 from .cplx import CMat
 from .eliminated import EliminatedH2, H2Callback
 from .gramian import GramianH2
@@ -1600,8 +1601,15 @@ class SynthesisSolver:
             lam_g[tr.g_off : tr.g_off + 3 * tr.n] = 0.0
         return x, lam_x, lam_g
 
-    def solve(self, theta0: np.ndarray, omega: np.ndarray | None = None) -> StartResult:
-        """One start from ``theta0``: IPOPT, exact verification, adaptive grid."""
+    def solve(
+        self, theta0: np.ndarray, omega: np.ndarray | None = None, keep_initial: bool = False
+    ) -> StartResult:
+        """One start from ``theta0``: IPOPT, exact verification, adaptive grid.
+
+        ``keep_initial``: ``theta0`` is a user-given controller (``[[starts.initial]]``),
+        a candidate like the solves' results: when it passes the exact verification and no
+        verified solve is better, the start reports it (status ``INITIAL_KEPT``, with a
+        note), so that a start from a feasible design never ends worse than that design."""
         t0 = time.perf_counter()
         prob = self.problem
         opts = prob.options
@@ -1626,6 +1634,11 @@ class SynthesisSolver:
         polished = False  # a run-away stall got its tracked re-solve
         polishing = False  # this solve is that re-solve: it stops once verified
         reseeded = 0  # tracked rounds continued with fresh tracks after a stall
+        initial = None  # (theta, verification) of a verified user-given initial controller
+        if keep_initial:
+            ver0 = verify(prob, self.controller(theta))
+            if ver0.verified:
+                initial = (theta.copy(), ver0)
         while True:
             slots = self.grid_slots(base, extra)
             x0, p = self._warm(theta, slots, tracks)
@@ -1789,6 +1802,12 @@ class SynthesisSolver:
             cold = False
         assert ver is not None
         theta, ver, status = _reported(theta, ver, status, best)
+        if initial is not None and (not ver.verified or initial[1].objective < ver.objective):
+            theta, ver, status = initial[0], initial[1], INITIAL_KEPT
+            notes.append(
+                "no verified solve improved on the given initial controller (objective "
+                f"{ver.objective:.6g}): it is reported"
+            )
         constraints = {
             r.name: ver.norms[r.name] for r in prob.requirements if r.role == "constraint"
         }
