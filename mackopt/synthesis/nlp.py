@@ -1634,11 +1634,10 @@ class SynthesisSolver:
         polished = False  # a run-away stall got its tracked re-solve
         polishing = False  # this solve is that re-solve: it stops once verified
         reseeded = 0  # tracked rounds continued with fresh tracks after a stall
-        initial = None  # (theta, verification) of a verified user-given initial controller
-        if keep_initial:
+        if keep_initial:  # a verified user-given controller is the first candidate
             ver0 = verify(prob, self.controller(theta))
             if ver0.verified:
-                initial = (theta.copy(), ver0)
+                best = (theta.copy(), ver0, INITIAL_KEPT)
         while True:
             slots = self.grid_slots(base, extra)
             x0, p = self._warm(theta, slots, tracks)
@@ -1802,8 +1801,7 @@ class SynthesisSolver:
             cold = False
         assert ver is not None
         theta, ver, status = _reported(theta, ver, status, best)
-        if initial is not None and (not ver.verified or initial[1].objective < ver.objective):
-            theta, ver, status = initial[0], initial[1], INITIAL_KEPT
+        if status == INITIAL_KEPT:
             notes.append(
                 "no verified solve improved on the given initial controller (objective "
                 f"{ver.objective:.6g}): it is reported"
