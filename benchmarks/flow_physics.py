@@ -21,6 +21,12 @@ Stages (``--stages``, comma separated; each reads what the earlier ones saved in
   is optimal, not the compact B_w) instead of the B_w response: its wall pressure and
   u'(y = 1.7) against both LLSTs; ``OUT/resolvent_growth.json``, ``resolvent_growth.png``,
   ``OUT/resolvent_response_F*.npy``.
+* ``projection``: the second mode's share of each saved response at ``--F`` (B_w:
+  ``response_F*.npy`` of ``growth``; optimal forcing: ``resolvent_response_F*.npy`` of
+  ``resolvent-growth``), by the biorthogonal projection onto the LLST mode
+  (:mod:`mackopt.flow.projection`) on the similarity layer and on the discrete base flow,
+  over ``--projection-range``: the mode's wall pressure ``p_mode``, its share of ``p_w``,
+  its local rate and N against the LLST's; ``OUT/projection.json``, ``projection.png``.
 * ``sweep``: ``|T_zw|`` (wall pressure at ``--x-end`` and at the paper's z6) over ``--sweep-F``
   (one complex LU each), ``OUT/sweep.json`` / ``sweep.png``.
 * ``resolvent``: optimal gain ``sigma_1`` (``resolvent_gain``, Chu norm, paper sub-domain)
@@ -57,6 +63,7 @@ from mackopt.flow.forcing import (  # noqa: E402
     wall_pressure_jacobian,
     wall_pressure_sensors,
 )
+from mackopt.flow.gas import FlowError  # noqa: E402
 from mackopt.flow.growth import (  # noqa: E402
     llst_growth_rate,
     log_growth_rate,
@@ -546,6 +553,87 @@ def _plot_llst_base(res: dict, sb, pe: np.ndarray, path: Path, name: str) -> Non
     plt.close(fig)
 
 
+def stage_projection(op, z, out: Path, args) -> dict:
+    """Second-mode amplitude in the saved responses (biorthogonal projection)."""
+    from mackopt.flow.projection import modal_growth_rate, project_response
+
+    lo, hi = args.projection_range
+    x = op.mesh.x
+    cols = np.flatnonzero((x >= lo) & (x <= hi))
+    sb = ns_station_base_flow(op, op.full_state(z), x[cols[0] - 1 : cols[-1] + 2])
+    res: dict = {"F": args.F, "x_range": [lo, hi]}
+    curves: dict = {}
+    for name, fname in (("B_w", f"response_F{args.F:g}.npy"),
+                        ("resolvent", f"resolvent_response_F{args.F:g}.npy")):  # fmt: skip
+        path = out / fname
+        if not path.exists():
+            stage = "growth" if name == "B_w" else "resolvent-growth"
+            log(f"projection: {path} is missing (run the stage {stage!r})")
+            continue
+        q = np.load(path)
+        for llst_name, bf in (("similarity", None), ("ns_base", sb)):
+            t0 = time.perf_counter()
+            try:
+                amp = project_response(op, z, q, args.F, (lo, hi), base_flow=bf)
+            except FlowError as e:  # e.g. no second mode found at the seed on this layer
+                log(f"projection {name} on LLST ({llst_name}) failed: {e}")
+                res[f"{name}/{llst_name}"] = {"error": str(e)}
+                continue
+            xa, s = amp.x, amp.sigma
+            r25 = modal_growth_rate(amp, 25.0)
+            smax = float(np.nanmax(s))
+            d: dict = {"t_s": time.perf_counter() - t0, "llst_sigma_max": smax}
+            for a, b in ((1383.0, 1730.0), (1450.0, 1730.0), (1450.0, 1885.0), (1550.0, 1885.0)):
+                m = (xa >= a) & (xa <= b)
+                n_llst = float(np.trapezoid(s[m], xa[m]))
+                ends = [smoothed_log_amplitude(xa, v, b, 25.0) - smoothed_log_amplitude(
+                    xa, v, a, 25.0) for v in (amp.p_mode, amp.p_wall)]  # fmt: skip
+                d[f"{a:g}-{b:g}"] = {
+                    "share": [float(np.nanmin(amp.share[m])), float(np.nanmax(amp.share[m]))],
+                    "max_rate_error_25": float(np.nanmax(np.abs(r25[m] - s[m])) / smax),
+                    "N_llst": n_llst, "N_mode": float(ends[0]), "N_p_wall": float(ends[1]),
+                    "condition_max": float(np.nanmax(amp.condition[m])),
+                }  # fmt: skip
+                log(f"projection {name} on LLST ({llst_name}) [{a:g}, {b:g}]: share "
+                    f"{np.nanmin(amp.share[m]):.3f}-{np.nanmax(amp.share[m]):.3f}, N mode "
+                    f"{ends[0]:.3f} / p_w {ends[1]:.3f} / LLST {n_llst:.3f}, max |rate - "
+                    f"sigma| {d[f'{a:g}-{b:g}']['max_rate_error_25']:.3f} max sigma")  # fmt: skip
+            res[f"{name}/{llst_name}"] = d
+            curves[f"{name}/{llst_name}"] = (xa, amp.share, r25, s)
+    (out / "projection.json").write_text(json.dumps(res, indent=1, default=float))
+    _plot_projection(curves, out / "projection.png", op.mesh.config.name, args.F)
+    return res
+
+
+def _plot_projection(curves: dict, path: Path, name: str, F: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(2, 1, figsize=(8, 7), constrained_layout=True, sharex=True)
+    colour = {"similarity": "k", "ns_base": "C3"}
+    style = {"B_w": "-", "resolvent": "-."}
+    drawn: set[str] = set()
+    for key, (xa, share, r25, s) in curves.items():
+        resp, base = key.split("/")
+        c, ls = colour[base], style[resp]
+        ax[0].plot(xa, share, color=c, ls=ls, label=f"{resp}, LLST on {base}")
+        ax[1].plot(xa, r25, color=c, ls=ls, label=f"second mode in {resp} (LLST on {base})")
+        if base not in drawn:
+            ax[1].plot(xa, s, color=c, ls="--", lw=0.8, label=f"LLST on {base}")
+            drawn.add(base)
+    ax[0].set_ylim(0.0, 1.5)
+    ax[0].set_ylabel("|p_mode| / |p_w|")
+    ax[0].set_title(f"second-mode share of the wall pressure, F = {F:g}, mesh {name}")
+    ax[0].legend(fontsize=8)
+    ax[1].set_ylabel("-alpha_i [1/delta0*] (25 delta0* slopes)")
+    ax[1].set_xlabel("x [delta0*]")
+    ax[1].legend(fontsize=7)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--profile", default="default", help="mesh profile (coarse|default|paper)")
@@ -560,6 +648,8 @@ def main(argv=None) -> int:
                    default=[25.0, 100.0],
                    help="widths of the least-squares slope windows [delta0*]")  # fmt: skip
     p.add_argument("--x-end", type=float, default=1900.0)
+    p.add_argument("--projection-range", type=float, nargs=2, default=(1350.0, 1900.0),
+                   help="x range [delta0*] of the 'projection' stage")  # fmt: skip
     p.add_argument("--sweep-F", type=lambda s: [float(v) for v in s.split(",")],
                    default=[0.18, 0.2, 0.21, 0.22, 0.23, 0.24, 0.25, 0.27])  # fmt: skip
     p.add_argument("--resolvent-F", type=lambda s: [float(v) for v in s.split(",")],
@@ -601,6 +691,8 @@ def main(argv=None) -> int:
         for k in ("similarity", "ns_base"):
             summary["llst_base"][k] = {kk: vv for kk, vv in r[k].items()
                                        if kk not in ("curves", "llst")}  # fmt: skip
+    if "projection" in stages:
+        summary["projection"] = stage_projection(op, z, out, args)
     summary["peak_rss_gib"] = rss_gib()
     spath = out / "summary.json"  # merged: each run adds its stages to the earlier ones
     old = json.loads(spath.read_text()) if spath.exists() else {}

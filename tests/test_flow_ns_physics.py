@@ -60,8 +60,8 @@ def test_llst_growth_rate_units():
 def default_flow():
     """Base flow and responses at F on the default profile (computed once for the slow tests
     of this module): the operator, the base-flow unknowns, p_w of the response to B_w at
-    every wall point, and the optimal resolvent response (unknown vector; Chu norm on the
-    paper's sub-domain, the same LU)."""
+    every wall point, the optimal resolvent response (unknown vector; Chu norm on the
+    paper's sub-domain, the same LU) and the response to B_w (unknown vector)."""
     op = NSOperator(Mesh.build(mesh_profile("default")))
     bf = solve_base_flow(op, NewtonConfig(reuse_ratio=0.3))
     A = op.jacobian(bf.z)
@@ -69,13 +69,14 @@ def default_flow():
     q = lu.solve(forcing_vector(op, PAPER_BW).astype(complex))
     res = resolvent_gain(A, chu_norm(op, bf.Q), F, k=1, lu=lu)
     del lu
-    return op, bf.z, np.asarray(wall_pressure_jacobian(op, bf.z) @ q), res.responses[:, 0]
+    pw = np.asarray(wall_pressure_jacobian(op, bf.z) @ q)
+    return op, bf.z, pw, res.responses[:, 0], q
 
 
 @pytest.fixture(scope="module")
 def default_response(default_flow):
     """x [delta0*], p_w(x), sigma_LLST(x) [1/delta0*] around X_RANGE."""
-    op, _z, pw, _q = default_flow
+    op, _z, pw, _q, _qw = default_flow
     x = op.mesh.x
     m = (x >= X_RANGE[0] - 50.0) & (x <= X_RANGE[1] + 50.0)  # room for the smoothing windows
     xl = np.arange(800.0, 1910.0, 10.0)
@@ -88,8 +89,9 @@ def default_response(default_flow):
     strict=True,
     reason="measured miss (docs/flow-ns.md, 'Physics validation (second Mack mode)'): on the "
     "default profile the local rate of the B_w response rises ~100 delta0* later than LLST "
-    "(max |diff| 0.59 of the largest LLST rate, window 25 delta0*): receptivity and "
-    "non-parallel growth near branch I and the discrete layer's own branch I (findings 5-7)",
+    "(max |diff| 0.59 of the largest LLST rate, window 25 delta0*): the discrete layer's own "
+    "branch I (finding 6), two comparable waves near the F/S synchronization up to x = 1383 "
+    "and, downstream, the free second mode's own rate shifted downstream (finding 8)",
 )
 def test_local_second_mode_growth_matches_llst(default_response):
     """Issue 5: -alpha~_i = d/dx ln|p_w| within 10 % of LLST over x in [1200, 1730]. The
@@ -126,7 +128,7 @@ def test_amplification_matches_llst_on_the_discrete_base_flow(default_flow):
     (measured -1.1 %; against the similarity LLST the same N is -4.6 %: the discrete layer
     carries the leading-edge/viscous-interaction pressure rise, p_e/p_inf 1.02-1.05, that
     moves branch I from x = 1264 to 1298; docs/flow-ns.md finding 6)."""
-    op, z, pw, _q = default_flow
+    op, z, pw, _q, _qw = default_flow
     x = op.mesh.x
     sb = ns_station_base_flow(op, op.full_state(z), x[(x > 0) & (x <= op.mesh.config.x_useful)])
     xl = np.arange(800.0, 1900.0 + 1e-9, 2.0)
@@ -150,7 +152,7 @@ def test_displacement_thickness_matches_the_similarity_layer_of_the_edge_state(d
     edge state (``edge_similarity_delta_star``: the leading-edge/viscous-interaction pressure
     rise raises the edge Reynolds number by 0.3-0.8 %). Measured: max -1.60 % (x = 573), mean
     -0.33 %; against the free-stream similarity layer max -2.20 % (x = 325), mean -0.79 %."""
-    op, z, _pw, _q = default_flow
+    op, z, _pw, _q, _qw = default_flow
     Q = op.full_state(z)
     x = op.mesh.x
     m = (x >= 300.0) & (x <= op.mesh.config.x_useful)
@@ -167,7 +169,7 @@ def test_resolvent_response_growth_matches_llst_downstream_of_its_forcing(defaul
     issue's interval starts at 1200: see the B_w test above). Measured on the default
     profile (32 sponge cells): x95 = 1383, 8.6 % (7.4 % over 25 delta0* windows); with the
     former 16 cells the reflected grid wave made it 5.4 (docs/flow-ns.md, findings 4, 7)."""
-    op, z, _pw, q = default_flow
+    op, z, _pw, q, _qw = default_flow
     A = op.jacobian(z)
     norm = chu_norm(op, op.full_state(z))
     f = norm.P.T @ (1j * F * q - A @ q)  # the forcing that made the response
@@ -183,3 +185,41 @@ def test_resolvent_response_growth_matches_llst_downstream_of_its_forcing(defaul
     m = (x[u] >= x95) & (x[u] <= X_RANGE[1])
     err = np.abs(rate[m] - sig[u][m]) / np.max(sig[u][m])
     assert err.max() <= 0.10, (err.max(), x95)
+
+
+@pytest.mark.slow
+def test_the_second_mode_grows_alike_in_both_responses_and_as_the_llst_integrates(default_flow):
+    """Second method for the local check (mackopt.flow.projection): the amplitude of the
+    LLST second mode (on the discrete base flow) in each response, by the biorthogonal
+    projection. Downstream of the F/S synchronization, on [1450, 1885]:
+
+    - it carries the wall pressure of both responses (share 0.96-1.05 measured; 10 %);
+    - it grows alike in both, whose wall pressures do not (N over [1383, 1730]: 1.637 B_w,
+      1.835 resolvent): the largest difference of the two 25 delta0* slopes is 0.037 of the
+      largest LLST rate (asserted 0.08), so the rate is the free mode's own, not forcing or
+      other waves;
+    - its N over [1450, 1730] matches that LLST's to 1.7 % (B_w) and 0.1 % (resolvent)
+      (asserted 5 %), while its local rate is 0.74-0.91 of the LLST's at x = 1400-1450 and
+      1.07-1.29 at 1700-1850 (the downstream shift; docs/flow-ns.md finding 8)."""
+    from mackopt.flow.projection import modal_growth_rate, project_response
+
+    op, z, _pw, q_res, q_bw = default_flow
+    x = op.mesh.x
+    cols = np.flatnonzero((x >= 1350.0) & (x <= 1900.0))
+    sb = ns_station_base_flow(op, op.full_state(z), x[cols[0] - 1 : cols[-1] + 2])
+    amps = {}
+    for name, q in (("B_w", q_bw), ("resolvent", q_res)):
+        amps[name] = project_response(op, z, q, F, (1350.0, 1900.0), base_flow=sb)
+    xa, s = amps["B_w"].x, amps["B_w"].sigma
+    m = (xa >= 1450.0) & (xa <= 1885.0)
+    for a in amps.values():
+        assert np.all((a.share[m] > 0.9) & (a.share[m] < 1.1)), (a.share[m].min(), a.share[m].max())
+    r = {k: modal_growth_rate(a, 25.0) for k, a in amps.items()}
+    assert np.nanmax(np.abs(r["B_w"][m] - r["resolvent"][m])) <= 0.08 * np.nanmax(s)
+    w = (xa >= 1450.0) & (xa <= 1730.0)
+    n_llst = np.trapezoid(s[w], xa[w])
+    for a in amps.values():
+        n_mode = smoothed_log_amplitude(xa, a.p_mode, 1730.0, 25.0) - smoothed_log_amplitude(
+            xa, a.p_mode, 1450.0, 25.0
+        )
+        assert abs(n_mode / n_llst - 1.0) <= 0.05, (n_mode, n_llst)

@@ -68,9 +68,10 @@ def smoothed_log_amplitude(x: np.ndarray, a: np.ndarray, xc: float, width: float
 
 class LLSTGrowth:
     """LLST second-mode growth along x at a fixed F: ``x`` [delta0*], ``sigma = -alpha_i``
-    [1/delta0*], ``alpha`` [1/L*], ``c`` [U_e], ``labels`` (``modes.classify``) and ``R``."""
+    [1/delta0*], ``alpha`` [1/L*], ``c`` [U_e], ``labels`` (``modes.classify``), ``R`` and
+    ``modes`` (the tracked :class:`~mackopt.flow.lst.Mode` per station, None where lost)."""
 
-    def __init__(self, F: float, x, R, alpha, c, labels, sigma) -> None:
+    def __init__(self, F: float, x, R, alpha, c, labels, sigma, modes=None) -> None:
         self.F = float(F)
         self.x = np.asarray(x, dtype=float)
         self.R = np.asarray(R, dtype=float)
@@ -78,6 +79,7 @@ class LLSTGrowth:
         self.c = np.asarray(c, dtype=float)
         self.labels = list(labels)
         self.sigma = np.asarray(sigma, dtype=float)
+        self.modes: list[Mode | None] = list(modes) if modes is not None else [None] * self.x.size
 
     def to_dict(self) -> dict:
         return {
@@ -126,4 +128,4 @@ def llst_growth_rate(
     d99 = solver.base.delta99
     labels = [classify(m, solver.mach, d99) if m is not None else "lost" for m in modes]
     sigma = -alpha.imag * sc.re_delta0 / R
-    return LLSTGrowth(F, x, R, alpha, c, labels, sigma)
+    return LLSTGrowth(F, x, R, alpha, c, labels, sigma, modes)
