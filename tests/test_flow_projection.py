@@ -8,6 +8,7 @@ primitives against the conservative-to-primitive Jacobian (a second linearizatio
 
 from __future__ import annotations
 
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -15,7 +16,8 @@ import pytest
 from _meshes import box_mesh
 from scipy.interpolate import BarycentricInterpolator
 
-from mackopt.flow.gas import FlowError
+from mackopt.flow.baseflow import SimilarityBaseFlow
+from mackopt.flow.gas import FlowError, FreeStream
 from mackopt.flow.growth import llst_growth_rate
 from mackopt.flow.mesh import Mesh
 from mackopt.flow.modes import discrete_modes
@@ -30,6 +32,7 @@ from mackopt.flow.projection import (
     project_primitives,
 )
 from mackopt.flow.resolvent import conservative_to_primitive
+from mackopt.flow.stations import StationBaseFlow, TabulatedProfile
 
 F = 0.237
 N = 60
@@ -68,11 +71,12 @@ def test_left_eigenvector_refuses_a_non_eigenvalue(station):
         left_eigenvector(solver, R, om, second.alpha * 1.01)
 
 
-def _wkb_field(solver, sc, growth, xg, yg, amp0):
-    """sum over stations of amp0 exp(i int alpha/L* dx) r(y/L*(x)), r normalized to
-    r_p(wall) = 1 (smooth in x); wall at y = 0, zero above the LLST's y_max."""
-    lstar = np.asarray(sc.lstar(xg))
-    kx = growth.alpha / lstar
+def _wkb_field(solver, sc, growth, xg, yg, amp0, k=1.0, scale=(1.0, 1.0, 1.0, 1.0)):
+    """sum over stations of amp0 exp(i int alpha/L* dx) r(y k/L*(x)) scale, r normalized
+    to r_p(wall) = 1 (smooth in x); wall at y = 0, zero above the LLST's y_max. ``k``,
+    ``scale``: the LLST's length and variable units (a computed layer's edge units)."""
+    lstar = np.asarray(sc.lstar(xg)) / k
+    kx = growth.alpha / (lstar * k)  # alpha [1/L*] of the reference state
     phase = np.concatenate([[0.0], np.cumsum(0.5 * (kx[1:] + kx[:-1]) * np.diff(xg))])
     A = amp0 * np.exp(1j * phase)
     ym, yh = solver.y_max, solver.y_half
@@ -85,8 +89,8 @@ def _wkb_field(solver, sc, growth, xg, yg, amp0):
         yl = yg / lstar[i]
         inside = yl <= ym
         for v, name in enumerate(("u", "v", "T", "p")):
-            pr[name][i, inside] = A[i] * BarycentricInterpolator(xi(solver.y), mode.q[v])(
-                xi(yl[inside])
+            pr[name][i, inside] = (
+                A[i] * scale[v] * BarycentricInterpolator(xi(solver.y), mode.q[v])(xi(yl[inside]))
             )
     return pr, A
 
@@ -159,3 +163,37 @@ def test_project_primitives_names_bad_input():
     xs[12] += 0.3
     with pytest.raises(FlowError, match="equally spaced"):
         project_primitives(pr, xs, yg, F, (10.0, 20.0))
+
+
+def test_wkb_mode_of_a_computed_layer_in_edge_units_is_recovered():
+    """The LLST on a computed layer (StationLSTSolver) works in edge units with wall
+    distances in L*_e = L*/k: a WKB field of its second mode, converted to free-stream
+    units (u, v by u_e, T by T_e, p by rho_e u_e^2; y = y_e L*/k), is projected back to the
+    same wall pressure (2e-4). The layer: the similarity layer of another free stream
+    (u_e 0.99, T_e 1.02, p_e 1.05 in the reference units)."""
+    fa = CASE.freestream
+    u_e, T_e, p_e = 0.99, 1.02, 1.05
+    fb = FreeStream(fa.T * T_e, fa.U * u_e, fa.p * p_e, fa.gas)
+    base_b = SimilarityBaseFlow(replace(CASE, freestream=fb).base_config())
+    y = np.concatenate([[0.0], np.cumsum(0.01 * 1.02 ** np.arange(260))])
+    pb = base_b.profiles(y)
+    tab = TabulatedProfile(y, pb.u, pb.T, base_b.config.gas.S / base_b.config.Te)
+    _, sc = _solver_for(CASE, N, None)
+    xg = np.arange(1458.0, 1542.0 + 1e-9, 1.0)
+    R = np.asarray(sc.R(xg))
+    rho_e = p_e / T_e
+    sb = StationBaseFlow([R[0] - 1.0, R[-1] + 1.0], [tab, tab], CASE.base_config(),
+                         edge=[(u_e, T_e, rho_e)] * 2)  # fmt: skip
+    solver, _ = _solver_for(CASE, N, sb)
+    k = sb.local_scales(float(R[0]))[1]
+    scale = (u_e, u_e, T_e, rho_e * u_e * u_e)
+    second = llst_growth_rate(F, xg, case=CASE, N=N, base_flow=sb)
+    assert np.all(np.isfinite(second.alpha))
+    pr, A = _wkb_field(solver, sc, second, xg, np.linspace(0.0, 120.0, 2401), 1.0, k, scale)
+    tracked = llst_growth_rate(F, xg[2:-2], case=CASE, N=N, base_flow=sb)
+    amp = project_primitives(
+        pr, xg, np.linspace(0.0, 120.0, 2401), F, (1460.0, 1540.0), case=CASE, N=N,
+        base_flow=sb, llst=tracked,
+    )  # fmt: skip
+    ref = A[2:-2] * scale[3]
+    assert np.max(np.abs(amp.p_mode - ref) / np.abs(ref)) <= 2e-4
