@@ -27,6 +27,11 @@ Stages (``--stages``, comma separated; each reads what the earlier ones saved in
   (:mod:`mackopt.flow.projection`) on the similarity layer and on the discrete base flow,
   over ``--projection-range``: the mode's wall pressure ``p_mode``, its share of ``p_w``,
   its local rate and N against the LLST's; ``OUT/projection.json``, ``projection.png``.
+* ``parallel``: verification against the local theory where it is exact: the operator
+  about a *parallel* layer (``NSOperator.parallel_state``: the similarity profile of each
+  ``--parallel-x`` station on every column, v = 0), its response to B_w at ``--F`` and the
+  wall pressure's local rate and wavenumber against the LLST eigenvalue at that station's R;
+  no Newton solve (``OUT/parallel.json``, ``parallel.png``).
 * ``sweep``: ``|T_zw|`` (wall pressure at ``--x-end`` and at the paper's z6) over ``--sweep-F``
   (one complex LU each), ``OUT/sweep.json`` / ``sweep.png``.
 * ``resolvent``: optimal gain ``sigma_1`` (``resolvent_gain``, Chu norm, paper sub-domain)
@@ -634,6 +639,74 @@ def _plot_projection(curves: dict, path: Path, name: str, F: float) -> None:
     plt.close(fig)
 
 
+def stage_parallel(cfg: MeshConfig, ns: NSConfig, out: Path, args) -> dict:
+    """NS response to B_w in a parallel layer against the LLST at the layer's R."""
+    res: dict = {"F": args.F}
+    curves = {}
+    for x_ref in args.parallel_x:
+        op = NSOperator(Mesh.build(cfg), config=ns)
+        Qp = op.parallel_state(x_ref)
+        op.set_reference(Qp)
+        zp = op.reduce(Qp)
+        t0 = time.perf_counter()
+        A = op.jacobian(zp)
+        t_jac = time.perf_counter() - t0
+        lu, t_lu = complex_lu(A, args.F)
+        q = lu.solve(forcing_vector(op, PAPER_BW).astype(complex))
+        del lu, A
+        pw = np.asarray(wall_pressure_jacobian(op, zp) @ q)
+        g = llst_growth_rate(args.F, np.array([x_ref, x_ref + 1.0]), N=80)
+        R = float(g.R[0])
+        lstar = R / op.Re
+        sigma, k_llst = float(g.sigma[0]), float(g.alpha[0].real) / lstar
+        x = op.mesh.x
+        u = (x > 0) & (x <= op.mesh.config.x_useful)
+        xs, ps = x[u], pw[u]
+        r25, r100 = (windowed_growth_rate(xs, ps, w) for w in (25.0, 100.0))
+        d: dict = {"R": R, "sigma_llst": sigma, "k_llst": k_llst, "t_jacobian_s": t_jac,
+                   "t_lu_s": t_lu, "peak_rss_gib": rss_gib()}  # fmt: skip
+        for a in (400.0, 800.0, 1200.0):
+            m = (xs >= a) & (xs <= 1730.0)
+            n_ns = smoothed_log_amplitude(xs, ps, 1730.0, 25.0) - smoothed_log_amplitude(
+                xs, ps, a, 25.0)  # fmt: skip
+            k_ns = -np.polyfit(xs[m], np.unwrap(np.angle(ps[m])), 1)[0]  # exp(+i omega t)
+            d[f"{a:g}-1730"] = {
+                "rate25_over_sigma": [float(np.min(r25[m]) / sigma), float(np.max(r25[m]) / sigma)],
+                "rate100_over_sigma": [float(np.min(r100[m]) / sigma),
+                                       float(np.max(r100[m]) / sigma)],
+                "N_ns": float(n_ns), "N_llst": sigma * (1730.0 - a), "k_ns": float(k_ns),
+            }  # fmt: skip
+            log(f"parallel layer of x = {x_ref:g} (R = {R:.1f}): [{a:g}, 1730] rate/sigma "
+                f"{np.min(r25[m]) / sigma:.3f}..{np.max(r25[m]) / sigma:.3f} (25 window), "
+                f"{np.min(r100[m]) / sigma:.3f}..{np.max(r100[m]) / sigma:.3f} (100); N "
+                f"{n_ns:.3f} vs LLST {sigma * (1730.0 - a):.3f}; k {k_ns:.5f} vs "
+                f"{k_llst:.5f}")  # fmt: skip
+        res[f"x_ref={x_ref:g}"] = d
+        curves[x_ref] = (xs, r25, sigma)
+    (out / "parallel.json").write_text(json.dumps(res, indent=1, default=float))
+    _plot_parallel(curves, out / "parallel.png", cfg.name, args.F)
+    return res
+
+
+def _plot_parallel(curves: dict, path: Path, name: str, F: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
+    for k, (x_ref, (xs, r25, sigma)) in enumerate(curves.items()):
+        ax.plot(xs, r25 / sigma, color=f"C{k}", label=f"parallel layer of x = {x_ref:g}")
+    ax.axhline(1.0, color="k", ls="--", lw=0.8, label="LLST")
+    ax.set_ylim(-0.5, 2.0)
+    ax.set_xlabel("x [delta0*]")
+    ax.set_ylabel("d/dx ln|p_w| / sigma_LLST (25 delta0* slope)")
+    ax.set_title(f"B_w response in a parallel layer, F = {F:g}, mesh {name}")
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--profile", default="default", help="mesh profile (coarse|default|paper)")
@@ -648,6 +721,12 @@ def main(argv=None) -> int:
                    default=[25.0, 100.0],
                    help="widths of the least-squares slope windows [delta0*]")  # fmt: skip
     p.add_argument("--x-end", type=float, default=1900.0)
+    p.add_argument(
+        "--parallel-x",
+        type=lambda s: [float(v) for v in s.split(",")],
+        default=[1500.0],
+        help="stations [delta0*] of the 'parallel' stage",
+    )
     p.add_argument("--projection-range", type=float, nargs=2, default=(1350.0, 1900.0),
                    help="x range [delta0*] of the 'projection' stage")  # fmt: skip
     p.add_argument("--sweep-F", type=lambda s: [float(v) for v in s.split(",")],
@@ -663,6 +742,12 @@ def main(argv=None) -> int:
     log(f"mesh {cfg.name}: {cfg.nx}+{cfg.nx_sponge} x {cfg.ny}, dx = {cfg.dx:.3f}, "
         f"dissipation {ns.dissipation}; stages {stages}; "
         f"load {os.getloadavg()[0]:.2f}")  # fmt: skip
+    if stages == ["parallel"]:  # no base flow needed
+        summary = {"mesh": mesh_key(cfg, ns) | {"name": cfg.name}}
+        summary["parallel"] = stage_parallel(cfg, ns, out, args)
+        (out / "parallel_summary.json").write_text(json.dumps(summary, indent=1, default=float))
+        log(f"done; results in {out}/")
+        return 0
     op = NSOperator(Mesh.build(cfg), config=ns)
     z, base = stage_base(op, out, mesh_key(cfg, ns))
     summary = {"mesh": mesh_key(cfg, ns) | {"name": cfg.name, "n": op.n}, "base": base}

@@ -21,15 +21,20 @@ from mackopt.synthesis.baselines import (
     reduce_controller,
 )
 from mackopt.synthesis.plant import LFTPlant, PlantError, noise_amplifier_plant
+from mackopt.synthesis.verify import h2_norm
 
 
 # ---------------------------------------------------------------------------- references
 def lyap_h2(sys) -> float:
-    """H2 norm by a Lyapunov solve; inf if unstable."""
+    """H2 norm by a Lyapunov solve of the balanced realization (a diagonal similarity: the
+    regularized singular plants' closed loops have poles ~1/eps, and unbalanced the solve
+    lost 0.17 % at eps = 1e-6 with scipy 1.17); inf if unstable."""
     A, B, C, D = (np.asarray(m, float) for m in (sys.A, sys.B, sys.C, sys.D))
     assert np.all(D == 0)
     if np.max(np.linalg.eigvals(A).real) >= 0:
         return np.inf
+    A, (s, _) = sla.matrix_balance(A, permute=False, separate=True)
+    B, C = B / s[:, None], C * s[None, :]
     P = sla.solve_continuous_lyapunov(A, -B @ B.T)
     return float(np.sqrt(np.trace(C @ P @ C.T)))
 
@@ -169,6 +174,8 @@ def test_singular_plant_is_regularized_with_an_achieved_upper_bound(eps):
     J_orig = lyap_h2(p.closed_loop_channel(K, "Zall"))
     # optimal for the regularized plant (sb10hd or the CARE fallback) ...
     assert J_reg == pytest.approx(J_reg_opt, rel=1e-4)
+    # ... and so says the verification's own H2 norm (mackopt.synthesis.verify)
+    assert h2_norm(prob.plant.closed_loop(K)) == pytest.approx(J_reg_opt, rel=1e-4)
     # ... hence an achieved upper bound on the original plant, below the regularized optimum
     assert np.isfinite(J_orig) and J_orig <= J_reg * (1 + 1e-12)
     assert np.max(np.linalg.eigvals(p.closed_loop(K).A).real) < 0

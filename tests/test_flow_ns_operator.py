@@ -150,3 +150,27 @@ def test_nested_dissection_is_a_permutation_with_separators_last():
     assert np.array_equal(np.sort(perm), np.arange(idx.size))
     rank = np.argsort(p)[idx[perm] // 4]
     assert np.all(np.diff(rank) >= 0)
+
+
+def test_parallel_state_is_one_similarity_profile_and_becomes_the_reference():
+    """NSOperator.parallel_state / set_reference (the parallel-layer verification of
+    benchmarks/flow_physics.py --stages parallel): every column is the similarity profile
+    of x_ref with v = 0; as the reference it is the prescribed inlet and top state, and the
+    unknowns round-trip except the eliminated wall row (no slip, adiabatic)."""
+    op = NSOperator(Mesh.build(TINY))
+    x_ref = 150.0
+    Q = op.parallel_state(x_ref)
+    pr = op.primitives(Q)
+    prof = op.base.profiles(op.mesh.y / float(op.scales.lstar(x_ref)), R=1.0)
+    assert np.allclose(pr["u"], prof.u[None, :], rtol=0, atol=1e-14)
+    assert np.allclose(pr["T"], prof.T[None, :], rtol=1e-14)
+    assert np.all(pr["v"] == 0.0)
+    op.set_reference(Q)
+    back = op.full_state(op.reduce(Q))
+    assert np.allclose(back[:, 1:], Q[:, 1:], rtol=1e-14, atol=0)  # above the wall row
+    assert np.array_equal(back[0], Q[0])  # the inlet column is the prescribed reference
+    wall = op.primitives(back[1:, 0])
+    assert np.all(wall["u"] == 0.0) and np.all(wall["v"] == 0.0)
+    assert np.allclose(wall["T"], prof.T[0], rtol=2e-3)  # the discrete adiabatic wall
+    with pytest.raises(FlowError, match="shape"):
+        op.set_reference(Q[:, :-1])

@@ -223,3 +223,37 @@ def test_the_second_mode_grows_alike_in_both_responses_and_as_the_llst_integrate
             xa, a.p_mode, 1450.0, 25.0
         )
         assert abs(n_mode / n_llst - 1.0) <= 0.05, (n_mode, n_llst)
+
+
+@pytest.mark.slow
+def test_parallel_layer_response_grows_at_the_llst_rate():
+    """Where the local theory is exact: the operator about a parallel layer (the similarity
+    profile of x = 1500 on every column, v = 0; NSOperator.parallel_state) has the LLST's
+    spatial modes at R = 1795.3, so downstream of the receptivity transients (x >= 800) the
+    B_w response must grow at sigma_LLST and travel at alpha_r. Measured on the default
+    profile: rate 1.001-1.006 sigma (25 delta0* slopes), N over [800, 1730] 5.198 against
+    5.179 (+0.4 %), wavenumber +0.48 % (the 4th-order scheme's dispersion at k dx = 0.62:
+    its modified wavenumber is 0.5 % low, so the discrete wave is 0.5 % shorter). Asserted:
+    2 %, 1 %, 1 %. So the discretized disturbance equations reproduce the second mode's local
+    growth; the misses on the developing layer are the physics a local theory leaves out."""
+    op = NSOperator(Mesh.build(mesh_profile("default")))
+    Qp = op.parallel_state(1500.0)
+    op.set_reference(Qp)
+    zp = op.reduce(Qp)
+    A = op.jacobian(zp)
+    lu = lu_factor((1j * F * sp.identity(op.n, format="csc", dtype=complex) - A).tocsc())
+    q = lu.solve(forcing_vector(op, PAPER_BW).astype(complex))
+    del lu, A
+    pw = np.asarray(wall_pressure_jacobian(op, zp) @ q)
+    g = llst_growth_rate(F, np.array([1500.0, 1501.0]), N=80)
+    sigma, k_llst = g.sigma[0], g.alpha[0].real * op.Re / g.R[0]
+    x = op.mesh.x
+    m = (x >= 800.0) & (x <= X_RANGE[1])
+    rate = windowed_growth_rate(x[m], pw[m], 25.0)
+    assert np.max(np.abs(rate / sigma - 1.0)) <= 0.02
+    n_ns = smoothed_log_amplitude(x, pw, X_RANGE[1], 25.0) - smoothed_log_amplitude(
+        x, pw, 800.0, 25.0
+    )
+    assert abs(n_ns / (sigma * (X_RANGE[1] - 800.0)) - 1.0) <= 0.01
+    k_ns = -np.polyfit(x[m], np.unwrap(np.angle(pw[m])), 1)[0]  # exp(+i omega t) response
+    assert abs(k_ns / k_llst - 1.0) <= 0.01

@@ -106,15 +106,25 @@ def _close(a: np.ndarray, b: np.ndarray) -> None:
 
 def test_slot_derivatives_option_gives_the_same_solve():
     """The option is wired to IPOPT and leads to the same optimum: the derivatives agree to
-    round-off (test above), so the paths differ by round-off only; each solve stops on
-    IPOPT's acceptable objective change (1e-5 relative per iteration), so the objectives
-    agree to about ten times that."""
+    round-off (test above), so every solve that converges (Solve_Succeeded, IPOPT's
+    acceptable objective change 1e-5 relative per iteration) reaches the same objective to
+    about ten times that, with either option. The paths themselves are not round-off
+    stable: from starts 1 and 2 one option's solve wandered to the iteration limit (564,
+    590 iterations; verified at 0.25366 / 0.24868) with scipy 1.17.1 and casadi 3.8.2, and
+    the other option's with scipy 1.17.0 and casadi 3.8.1; so the comparison is over four
+    starts, and each option must converge from at least two."""
     prob = _noise_amplifier_problem("max")
-    res = {}
+    tol = 10 * prob.options.acceptable_obj_change
+    converged: dict[bool, list[float]] = {True: [], False: []}
     for flag in (True, False):
         prob.options = SolverOptions(slot_derivatives=flag)
         solver = SynthesisSolver(prob)
-        res[flag] = solver.solve(solver.initial_point(1, 0))
-    assert res[True].verified and res[False].verified
-    tol = 10 * prob.options.acceptable_obj_change
-    assert res[True].objective == pytest.approx(res[False].objective, rel=tol)
+        for k in range(4):
+            r = solver.solve(solver.initial_point(k, 0))
+            assert r.verified
+            if r.ipopt_status == "Solve_Succeeded":
+                converged[flag].append(r.objective)
+    assert len(converged[True]) >= 2 and len(converged[False]) >= 2, converged
+    ref = converged[True][0]
+    for obj in converged[True] + converged[False]:
+        assert obj == pytest.approx(ref, rel=tol)

@@ -256,6 +256,30 @@ class NSOperator:
         rho = p.rho.reshape(shape)
         return self.conservative(rho, u, v, T)
 
+    def parallel_state(self, x_ref: float) -> np.ndarray:
+        """The similarity profile of the station ``x_ref`` [delta0*] on every column, with
+        ``v = 0`` (conservative, shape (nx, ny, 4)): a parallel layer. It is not a steady
+        state of N (its viscous terms are unbalanced, as if held by a body force), but the
+        Jacobian about it is the parallel-flow stability operator, whose spatial modes are
+        the LLST's at ``R = sqrt(Re_x(x_ref))`` exactly: a verification of the discretized
+        disturbance equations against the local theory (use with :meth:`set_reference`)."""
+        y = self.mesh.y
+        lstar = float(self.scales.lstar(float(x_ref)))
+        p = self.base.profiles(y / lstar, R=1.0)
+        shape = (self.mesh.x.size, y.size)
+        u, T, rho = (np.broadcast_to(a, shape) for a in (p.u, p.T, p.rho))
+        return self.conservative(rho, u, np.zeros(shape), T)
+
+    def set_reference(self, Q: np.ndarray) -> None:
+        """Use the full state ``Q`` (nx, ny, 4) as the prescribed and reference state
+        instead of the similarity field: inlet column, top row, sponge target and the inlet
+        wall temperature (e.g. :meth:`parallel_state`). The unknowns' layout is unchanged."""
+        Q = np.asarray(Q, dtype=float)
+        if Q.shape != self.q_sim.shape or not np.all(np.isfinite(Q)):
+            raise FlowError(f"Q must be a finite array of shape {self.q_sim.shape}, got {Q.shape}")
+        self.q_sim = Q.copy()
+        self._T_inlet_wall = float(self.primitives(self.q_sim[0, 0])["T"])
+
     def conservative(self, rho, u, v, T) -> np.ndarray:
         """Conservative state (..., 4) from nondimensional rho, u, v, T."""
         E = T / (self.gamma * (self.gamma - 1.0) * self.mach**2) + 0.5 * (u * u + v * v)

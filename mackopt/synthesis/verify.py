@@ -6,7 +6,8 @@
 * controller poles when the problem requires a stable controller;
 * H-infinity norms: SLICOT ab13dd through :func:`control.linfnorm` on ``W_L G W_R``
   (exact, not the synthesis grid), with the peak frequency;
-* H2 norms: ``sqrt(trace(C P C'))`` from a Lyapunov solve (infinite with a feedthrough).
+* H2 norms: ``sqrt(trace(C P C'))`` from a Lyapunov solve of the balanced realization
+  (``scipy.linalg.matrix_balance``, a diagonal similarity; infinite with a feedthrough).
 
 A constraint ``norm < bound`` is satisfied when ``norm <= bound * (1 + rtol)``.
 """
@@ -63,6 +64,11 @@ def _h2_squares(sys: control.StateSpace) -> np.ndarray:
         return np.zeros(C.shape[0])
     if not stable_poles(np.linalg.eigvals(A))[0]:
         return np.full(C.shape[0], np.inf)
+    # a diagonal similarity (exact) first: closed loops with poles decades apart (e.g. a
+    # regularized singular plant's controller, poles ~ 1/eps) are badly scaled, and the
+    # Bartels-Stewart solve of the raw matrices lost 0.2 % of a 2e-6 norm (scipy 1.17)
+    A, (s, _) = sla.matrix_balance(A, permute=False, separate=True)
+    B, C = B / s[:, None], C * s[None, :]
     P = sla.solve_continuous_lyapunov(A, -B @ B.T)
     return np.einsum("ij,jk,ik->i", C, P, C)
 
