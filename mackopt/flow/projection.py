@@ -66,25 +66,29 @@ interior stencil (:mod:`mackopt.flow.ns2d`), so ``dq/dx`` is the derivative the 
 equations see."""
 
 
+def _pencil(solver: LSTSolver, R: float, omega: float):
+    """``(A, B, s)`` of the companion pencil at ``(R, omega)`` (``LSTSolver._companion``)."""
+    return solver._companion(solver.operators(R), float(omega))
+
+
+def _stack(solver: LSTSolver, s: np.ndarray, q, alpha_q) -> np.ndarray:
+    """``[q; (alpha q)_s]`` (2-D LLST, beta = 0), shapes checked."""
+    nvar = len(solver.variables(0.0))
+    q = np.asarray(q, dtype=complex).ravel()
+    aq = np.asarray(alpha_q, dtype=complex).ravel()
+    if q.size != nvar * (solver.N + 1) or aq.size != q.size:
+        raise FlowError(f"q and alpha q must have {nvar} x {solver.N + 1} entries")
+    return np.concatenate([q, aq[s]])
+
+
 def companion_vector(solver: LSTSolver, R: float, omega: float, q, alpha_q) -> np.ndarray:
     """``z = [q; (alpha q)_s]`` of the companion pencil at ``(R, omega)`` from a field ``q``
     and ``alpha q`` (both ``(nvar, N + 1)`` on ``solver.y``; ``alpha q = -i dq/dx``, x in
     L*). Only the variables with ``alpha^2`` terms enter the second block."""
-    ops = solver.operators(R)
-    _, _, s = solver._companion(ops, float(omega))
-    n = ops.M00.shape[0]
-    q = np.asarray(q, dtype=complex).ravel()
-    aq = np.asarray(alpha_q, dtype=complex).ravel()
-    if q.size != n or aq.size != n:
-        raise FlowError(f"q and alpha q must have {ops.nvar} x {solver.N + 1} entries")
-    return np.concatenate([q, aq[s]])
+    return _stack(solver, _pencil(solver, R, omega)[2], q, alpha_q)
 
 
-def left_eigenvector(solver: LSTSolver, R: float, omega: float, alpha: complex) -> np.ndarray:
-    """Left eigenvector ``l`` of the companion pencil for the eigenvalue ``alpha`` [1/L*]
-    (``l^H (A - alpha B) = 0``), by two steps of inverse iteration; ``alpha`` must be an
-    eigenvalue to solver precision (a refined :class:`~mackopt.flow.lst.Mode`)."""
-    A, B, _ = solver._companion(solver.operators(R), float(omega))
+def _left_of(A: np.ndarray, B: np.ndarray, alpha: complex) -> np.ndarray:
     M = (A - complex(alpha) * B).conj().T
     lu = sla.lu_factor(M, check_finite=False)
     rng = np.random.default_rng(0)
@@ -98,18 +102,24 @@ def left_eigenvector(solver: LSTSolver, R: float, omega: float, alpha: complex) 
     return v
 
 
+def left_eigenvector(solver: LSTSolver, R: float, omega: float, alpha: complex) -> np.ndarray:
+    """Left eigenvector ``l`` of the companion pencil for the eigenvalue ``alpha`` [1/L*]
+    (``l^H (A - alpha B) = 0``), by three steps of inverse iteration; ``alpha`` must be an
+    eigenvalue to solver precision (a refined :class:`~mackopt.flow.lst.Mode`)."""
+    A, B, _ = _pencil(solver, R, omega)
+    return _left_of(A, B, alpha)
+
+
 def mode_coefficient(
-    solver: LSTSolver, mode: Mode, omega: float, z: np.ndarray, left: np.ndarray | None = None
+    solver: LSTSolver, mode: Mode, omega: float, z: np.ndarray
 ) -> tuple[complex, float]:
     """Coefficient ``c`` of ``mode`` (its ``q`` as normalized) in the companion vector ``z``
     (:func:`companion_vector`) at the mode's R, and the projection's condition number
     ``|l| |B r| / |l^H B r|`` (large near a coalescence of two modes, e.g. the
     synchronization of modes F and S, where the coefficient is ill-determined)."""
-    R = mode.R
-    _, B, _ = solver._companion(solver.operators(R), float(omega))
-    r = companion_vector(solver, R, omega, mode.q, mode.alpha * mode.q)
-    lh = left_eigenvector(solver, R, omega, mode.alpha) if left is None else left
-    Br = B @ r
+    A, B, s = _pencil(solver, mode.R, omega)
+    lh = _left_of(A, B, mode.alpha)
+    Br = B @ _stack(solver, s, mode.q, mode.alpha * mode.q)
     den = np.vdot(lh, Br)
     cond = float(np.linalg.norm(lh) * np.linalg.norm(Br) / abs(den))
     return complex(np.vdot(lh, B @ z) / den), cond
