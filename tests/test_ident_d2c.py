@@ -85,7 +85,7 @@ def test_sampled_form_is_the_impulse_invariant_model_and_fits_t0():
     res = era(y, dt, order=3, form="sampled")
     rom = d2c(res.sys, "impulse")
     # the error system G - rom is a near pole-zero cancellation (both share the poles): its
-    # Lyapunov H2 norm is cancellation-limited (1.3e-8 relative with scipy 1.17, true 2e-14
+    # Lyapunov H2 norm is cancellation-limited (2.3e-8 relative with scipy 1.17, true 2e-14
     # by a frequency grid), so it is taken by SLICOT ab13bd (control.system_norm: 2.3e-14)
     err = float(control.system_norm(control.parallel(G, -rom), 2))
     assert err / h2_norm(G) < 1e-10
