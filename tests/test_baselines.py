@@ -21,7 +21,7 @@ from mackopt.synthesis.baselines import (
     reduce_controller,
 )
 from mackopt.synthesis.plant import LFTPlant, PlantError, noise_amplifier_plant
-from mackopt.synthesis.verify import h2_norm
+from mackopt.synthesis.verify import controllability_gramian, h2_norm
 
 
 # ---------------------------------------------------------------------------- references
@@ -348,3 +348,19 @@ def test_imaginary_axis_modes_get_the_state_regularization():
     # unregularized: the control Hamiltonian has eigenvalues on the axis (no stabilizing X)
     H = np.block([[p.A, -p.B2 @ p.B2.T], [-p.C1.T @ p.C1, -p.A.T]])
     assert np.min(np.abs(np.linalg.eigvals(H).real)) < 1e-12
+
+
+def test_controllability_gramian_is_exact_under_a_bad_diagonal_scaling():
+    """verify.controllability_gramian (balanced solve, mapped back): on a well-scaled stable
+    A it is scipy's solve itself; on the same system in badly scaled coordinates
+    (T = diag(1e-4 ... 1e4)) it returns the exactly transformed gramian T^-1 P T^-T."""
+    rng = np.random.default_rng(0)
+    M = rng.normal(size=(6, 6))
+    A = M - (np.max(np.linalg.eigvals(M).real) + 1.0) * np.eye(6)
+    B = rng.normal(size=(6, 2))
+    P = sla.solve_continuous_lyapunov(A, -B @ B.T)
+    assert np.array_equal(controllability_gramian(A, B), P)
+    t = 10.0 ** np.linspace(-4, 4, 6)
+    P3 = controllability_gramian(A * t[None, :] / t[:, None], B / t[:, None])
+    ref = P / np.outer(t, t)
+    assert np.max(np.abs(P3 - ref) / np.sqrt(np.outer(np.diag(ref), np.diag(ref)))) <= 1e-10

@@ -52,7 +52,14 @@ import numpy as np
 from scipy.integrate import trapezoid
 
 from ..synthesis.plant import Channel, LFTPlant, PlantError, ss_matrices
-from ..synthesis.verify import _jsonable, h2_norm, hinf_norm, stable_poles, structural_minimal
+from ..synthesis.verify import (
+    _jsonable,
+    controllability_gramian,
+    h2_norm,
+    hinf_norm,
+    stable_poles,
+    structural_minimal,
+)
 from .nyquist import NyquistResult, count_rhp_poles, loop_caveats, nyquist_winding
 
 __all__ = [
@@ -565,12 +572,10 @@ def _band_rows(
     """Per output row ``(1/pi) int_0^B sum_j |G_ij(i omega)|^2 d omega`` of
     ``G = C (sI - A)^-1 B + D`` with the band operator ``SB`` of ``A`` (frequency-limited
     Gramian ``P_B = S_B P + P S_B'``, ``A P + P A' + B B' = 0``)."""
-    import scipy.linalg as sla
-
     dd = band / np.pi * np.sum(D * D, axis=1)
     if A.size == 0 or B.shape[1] == 0:
         return dd
-    P = sla.solve_continuous_lyapunov(A, -B @ B.T)
+    P = controllability_gramian(A, B)
     PB = SB @ P + P @ SB.T
     rows = np.einsum("ij,jk,ik->i", C, PB, C) + 2.0 * np.einsum("ij,jk,ik->i", C, SB @ B, D)
     return rows + dd

@@ -24,7 +24,15 @@ from .plant import ss_matrices
 from .requirements import Requirement, SynthesisProblem
 from .weighting import weighted_channel_plant
 
-__all__ = ["Verification", "verify", "h2_norm", "h2_norms_per_output", "hinf_norm", "stable_poles"]
+__all__ = [
+    "Verification",
+    "controllability_gramian",
+    "verify",
+    "h2_norm",
+    "h2_norms_per_output",
+    "hinf_norm",
+    "stable_poles",
+]
 
 #: poles with Re(s) >= -STABILITY_RTOL * (spectral radius) count as on the axis
 STABILITY_RTOL = 1e-9
@@ -64,13 +72,22 @@ def _h2_squares(sys: control.StateSpace) -> np.ndarray:
         return np.zeros(C.shape[0])
     if not stable_poles(np.linalg.eigvals(A))[0]:
         return np.full(C.shape[0], np.inf)
-    # a diagonal similarity (exact) first: closed loops with poles decades apart (e.g. a
-    # regularized singular plant's controller, poles ~ 1/eps) are badly scaled, and the
-    # Bartels-Stewart solve of the raw matrices lost 0.2 % of a 2e-6 norm (scipy 1.17)
-    A, (s, _) = sla.matrix_balance(A, permute=False, separate=True)
-    B, C = B / s[:, None], C * s[None, :]
-    P = sla.solve_continuous_lyapunov(A, -B @ B.T)
+    P = controllability_gramian(A, B)
     return np.einsum("ij,jk,ik->i", C, P, C)
+
+
+def controllability_gramian(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``P`` with ``A P + P A' + B B' = 0`` (A stable), solved on the balanced realization
+    ``D^-1 A D`` (``scipy.linalg.matrix_balance``, D diagonal: exact) and mapped back,
+    ``P = D P_b D``. Closed loops with poles decades apart (a regularized singular plant's
+    controller has poles ~1/eps) are badly scaled: unbalanced, the Bartels-Stewart solve lost
+    0.17 % of a 2.2e-6 H2 norm (scipy 1.17), balanced 8e-5."""
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    Ab, (d, _) = sla.matrix_balance(A, permute=False, separate=True)
+    Bb = B / d[:, None]
+    Pb = sla.solve_continuous_lyapunov(Ab, -Bb @ Bb.T)
+    return d[:, None] * Pb * d[None, :]
 
 
 def h2_norm(sys: control.StateSpace) -> float:
