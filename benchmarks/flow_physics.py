@@ -78,6 +78,7 @@ from mackopt.flow.growth import (  # noqa: E402
 from mackopt.flow.mesh import Mesh, MeshConfig, mesh_profile  # noqa: E402
 from mackopt.flow.nfactor import n_factors  # noqa: E402
 from mackopt.flow.ns2d import NSConfig, NSOperator  # noqa: E402
+from mackopt.flow.responses import frequency_response  # noqa: E402
 from mackopt.flow.stations import edge_similarity_delta_star, ns_station_base_flow  # noqa: E402
 from mackopt.flow.steady import NewtonConfig, lu_factor, solve_base_flow  # noqa: E402
 
@@ -651,10 +652,12 @@ def stage_parallel(cfg: MeshConfig, ns: NSConfig, out: Path, args) -> dict:
         t0 = time.perf_counter()
         A = op.jacobian(zp)
         t_jac = time.perf_counter() - t0
-        lu, t_lu = complex_lu(A, args.F)
-        q = lu.solve(forcing_vector(op, PAPER_BW).astype(complex))
-        del lu, A
-        pw = np.asarray(wall_pressure_jacobian(op, zp) @ q)
+        t0 = time.perf_counter()
+        Bw, Cw = forcing_vector(op, PAPER_BW), wall_pressure_jacobian(op, zp)
+        pw = frequency_response(A, Bw, Cw, [args.F])[0][:, 0]  # one complex LU
+        t_lu = time.perf_counter() - t0
+        del A
+        log(f"parallel layer of x = {x_ref:g}: LU and solve at F = {args.F:g}, {t_lu:.1f} s")
         g = llst_growth_rate(args.F, np.array([x_ref, x_ref + 1.0]), N=80)
         R = float(g.R[0])
         lstar = R / op.Re
@@ -664,7 +667,7 @@ def stage_parallel(cfg: MeshConfig, ns: NSConfig, out: Path, args) -> dict:
         xs, ps = x[u], pw[u]
         r25, r100 = (windowed_growth_rate(xs, ps, w) for w in (25.0, 100.0))
         d: dict = {"R": R, "sigma_llst": sigma, "k_llst": k_llst, "t_jacobian_s": t_jac,
-                   "t_lu_s": t_lu, "peak_rss_gib": rss_gib()}  # fmt: skip
+                   "t_lu_solve_s": t_lu, "peak_rss_gib": rss_gib()}  # fmt: skip
         for a in (400.0, 800.0, 1200.0):
             m = (xs >= a) & (xs <= 1730.0)
             n_ns = smoothed_log_amplitude(xs, ps, 1730.0, 25.0) - smoothed_log_amplitude(
@@ -742,12 +745,14 @@ def main(argv=None) -> int:
     log(f"mesh {cfg.name}: {cfg.nx}+{cfg.nx_sponge} x {cfg.ny}, dx = {cfg.dx:.3f}, "
         f"dissipation {ns.dissipation}; stages {stages}; "
         f"load {os.getloadavg()[0]:.2f}")  # fmt: skip
-    if stages == ["parallel"]:  # no base flow needed
+    if "parallel" in stages:  # its own operator: no base flow needed
         summary = {"mesh": mesh_key(cfg, ns) | {"name": cfg.name}}
         summary["parallel"] = stage_parallel(cfg, ns, out, args)
         (out / "parallel_summary.json").write_text(json.dumps(summary, indent=1, default=float))
-        log(f"done; results in {out}/")
-        return 0
+        stages = [st for st in stages if st != "parallel"]
+        if not stages:
+            log(f"done; results in {out}/")
+            return 0
     op = NSOperator(Mesh.build(cfg), config=ns)
     z, base = stage_base(op, out, mesh_key(cfg, ns))
     summary = {"mesh": mesh_key(cfg, ns) | {"name": cfg.name, "n": op.n}, "base": base}

@@ -25,6 +25,7 @@ from mackopt.flow.mesh import Mesh, mesh_profile
 from mackopt.flow.nfactor import n_factors
 from mackopt.flow.ns2d import NSOperator
 from mackopt.flow.resolvent import chu_norm, resolvent_gain
+from mackopt.flow.responses import frequency_response
 from mackopt.flow.stations import edge_similarity_delta_star, ns_station_base_flow
 from mackopt.flow.steady import (
     NewtonConfig,
@@ -240,11 +241,8 @@ def test_parallel_layer_response_grows_at_the_llst_rate():
     Qp = op.parallel_state(1500.0)
     op.set_reference(Qp)
     zp = op.reduce(Qp)
-    A = op.jacobian(zp)
-    lu = lu_factor((1j * F * sp.identity(op.n, format="csc", dtype=complex) - A).tocsc())
-    q = lu.solve(forcing_vector(op, PAPER_BW).astype(complex))
-    del lu, A
-    pw = np.asarray(wall_pressure_jacobian(op, zp) @ q)
+    Bw, Cw = forcing_vector(op, PAPER_BW), wall_pressure_jacobian(op, zp)
+    pw = frequency_response(op.jacobian(zp), Bw, Cw, [F])[0][:, 0]
     g = llst_growth_rate(F, np.array([1500.0, 1501.0]), N=80)
     sigma, k_llst = g.sigma[0], g.alpha[0].real * op.Re / g.R[0]
     x = op.mesh.x
