@@ -32,6 +32,11 @@ Stages (``--stages``, comma separated; each reads what the earlier ones saved in
   ``--parallel-x`` station on every column, v = 0), its response to B_w at ``--F`` and the
   wall pressure's local rate and wavenumber against the LLST eigenvalue at that station's R;
   no Newton solve (``OUT/parallel.json``, ``parallel.png``).
+* ``pse``: the non-parallel reference (:mod:`mackopt.flow.pse`): the PSE of the discrete
+  base flow at ``--F`` from ``--pse-start`` (every ``--pse-every``-th column, and every 2nd
+  as a step check), the wall-pressure rate of each saved response (25 delta0* slopes)
+  against it and against the similarity LLST over ``--x-range`` and [1300, 1900];
+  ``OUT/pse.json``, ``pse.png``.
 * ``sweep``: ``|T_zw|`` (wall pressure at ``--x-end`` and at the paper's z6) over ``--sweep-F``
   (one complex LU each), ``OUT/sweep.json`` / ``sweep.png``.
 * ``resolvent``: optimal gain ``sigma_1`` (``resolvent_gain``, Chu norm, paper sub-domain)
@@ -640,6 +645,88 @@ def _plot_projection(curves: dict, path: Path, name: str, F: float) -> None:
     plt.close(fig)
 
 
+def stage_pse(op, z, out: Path, args) -> dict:
+    """Wall-pressure rate of the saved responses against the PSE of the discrete base flow."""
+    from mackopt.flow.projection import perturbation_primitives
+    from mackopt.flow.pse import PSEConfig, ns_pse
+
+    Q = op.full_state(z)
+    x = op.mesh.x
+    res: dict = {"F": args.F, "start": args.pse_start}
+    runs = {}
+    for every in sorted({args.pse_every, 2}):
+        t0 = time.perf_counter()
+        r = ns_pse(op, Q, args.F, (args.pse_start, 1900.0), every=every, config=PSEConfig())
+        runs[every] = r
+        res[f"every={every}"] = {"t_s": time.perf_counter() - t0, "dx": float(np.diff(r.x)[0]),
+                                 "max_iterations": int(r.iterations.max())}  # fmt: skip
+        log(
+            f"PSE from x = {args.pse_start:g}, dx = {np.diff(r.x)[0]:.2f}: "
+            f"{time.perf_counter() - t0:.1f} s, <= {r.iterations.max()} iterations per step"
+        )
+    ref = runs[args.pse_every]
+    r_pse = ref.growth_rate()
+    llst = llst_growth_rate(args.F, ref.x, N=80).sigma
+    curves = {"PSE": r_pse, "PSE (every 2nd column)": np.interp(ref.x, runs[2].x,
+                                                                runs[2].growth_rate()),
+              "LLST (similarity)": llst}  # fmt: skip
+    for name, fname in (("B_w", f"response_F{args.F:g}.npy"),
+                        ("resolvent", f"resolvent_response_F{args.F:g}.npy")):  # fmt: skip
+        path = out / fname
+        if not path.exists():
+            log(f"pse: {path} is missing")
+            continue
+        pw = perturbation_primitives(op, z, np.load(path))["p"][:, 0]
+        r_ns = np.interp(ref.x, x[1:], windowed_growth_rate(x[1:], pw[1:], 25.0))  # x=0: inlet
+        curves[f"NS {name}"] = r_ns
+        for a, b in (tuple(args.x_range), (1300.0, 1900.0)):
+            m = (ref.x >= a) & (ref.x <= b)
+            d = {}
+            for rname, rr in (("pse", r_pse), ("llst", llst), ("pse_every2", curves[
+                    "PSE (every 2nd column)"])):  # fmt: skip
+                smax = float(np.max(rr[m]))
+                h = m & (rr >= 0.5 * smax)
+                d[rname] = {"max_abs_diff_over_max": float(np.max(np.abs(r_ns[m] - rr[m])) / smax),
+                            "ratio_where_above_half_max": [float(np.min(r_ns[h] / rr[h])),
+                                                           float(np.max(r_ns[h] / rr[h]))],
+                            "N_ref": float(np.trapezoid(rr[m], ref.x[m]))}  # fmt: skip
+            d["N_ns"] = float(np.trapezoid(r_ns[m], ref.x[m]))
+            res[f"{name}/{a:g}-{b:g}"] = d
+            log(f"pse: {name} over [{a:g}, {b:g}]: max |rate - PSE| "
+                f"{d['pse']['max_abs_diff_over_max']:.3f} of max (every 2nd column "
+                f"{d['pse_every2']['max_abs_diff_over_max']:.3f}), ratio "
+                f"{d['pse']['ratio_where_above_half_max'][0]:.3f}.."
+                f"{d['pse']['ratio_where_above_half_max'][1]:.3f} where PSE >= max/2; LLST: "
+                f"{d['llst']['max_abs_diff_over_max']:.3f}; N {d['N_ns']:.3f} vs PSE "
+                f"{d['pse']['N_ref']:.3f}, LLST {d['llst']['N_ref']:.3f}")  # fmt: skip
+    res["curves"] = {"x": ref.x.tolist()} | {k: np.asarray(v).tolist() for k, v in curves.items()}
+    (out / "pse.json").write_text(json.dumps(res, indent=1, default=float))
+    _plot_pse(ref.x, curves, out / "pse.png", op.mesh.config.name, args.F)
+    return {k: v for k, v in res.items() if k != "curves"}
+
+
+def _plot_pse(x, curves: dict, path: Path, name: str, F: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5), constrained_layout=True)
+    style = {"PSE": ("k", "-"), "PSE (every 2nd column)": ("k", ":"),
+             "LLST (similarity)": ("C7", "--"), "NS B_w": ("C3", "-"),
+             "NS resolvent": ("C0", "-.")}  # fmt: skip
+    for k, v in curves.items():
+        c, ls = style[k]
+        ax.plot(x, v, color=c, ls=ls, label=k)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlabel("x [delta0*]")
+    ax.set_ylabel("d/dx ln|p_w| [1/delta0*]")
+    ax.set_title(f"wall-pressure growth rate, F = {F:g}, mesh {name}: NS, PSE, LLST")
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def stage_parallel(cfg: MeshConfig, ns: NSConfig, out: Path, args) -> dict:
     """NS response to B_w in a parallel layer against the LLST at the layer's R."""
     res: dict = {"F": args.F}
@@ -732,6 +819,9 @@ def main(argv=None) -> int:
     )
     p.add_argument("--projection-range", type=float, nargs=2, default=(1350.0, 1900.0),
                    help="x range [delta0*] of the 'projection' stage")  # fmt: skip
+    p.add_argument("--pse-start", type=float, default=1000.0,
+                   help="first station [delta0*] of the 'pse' stage")  # fmt: skip
+    p.add_argument("--pse-every", type=int, default=3, help="PSE step in grid columns")
     p.add_argument("--sweep-F", type=lambda s: [float(v) for v in s.split(",")],
                    default=[0.18, 0.2, 0.21, 0.22, 0.23, 0.24, 0.25, 0.27])  # fmt: skip
     p.add_argument("--resolvent-F", type=lambda s: [float(v) for v in s.split(",")],
@@ -783,6 +873,8 @@ def main(argv=None) -> int:
                                        if kk not in ("curves", "llst")}  # fmt: skip
     if "projection" in stages:
         summary["projection"] = stage_projection(op, z, out, args)
+    if "pse" in stages:
+        summary["pse"] = stage_pse(op, z, out, args)
     summary["peak_rss_gib"] = rss_gib()
     spath = out / "summary.json"  # merged: each run adds its stages to the earlier ones
     old = json.loads(spath.read_text()) if spath.exists() else {}

@@ -92,7 +92,9 @@ def default_response(default_flow):
     "default profile the local rate of the B_w response rises ~100 delta0* later than LLST "
     "(max |diff| 0.59 of the largest LLST rate, window 25 delta0*): the discrete layer's own "
     "branch I (finding 6), two comparable waves near the F/S synchronization up to x = 1383 "
-    "and, downstream, the free second mode's own rate shifted downstream (finding 8)",
+    "and, downstream, the free second mode's own rate shifted downstream (finding 8): "
+    "non-parallel growth, which the PSE of the same base flow describes (the response meets "
+    "it within 0.066 of its largest rate: finding 10, the PSE test below)",
 )
 def test_local_second_mode_growth_matches_llst(default_response):
     """Issue 5: -alpha~_i = d/dx ln|p_w| within 10 % of LLST over x in [1200, 1730]. The
@@ -224,6 +226,28 @@ def test_the_second_mode_grows_alike_in_both_responses_and_as_the_llst_integrate
             xa, a.p_mode, 1450.0, 25.0
         )
         assert abs(n_mode / n_llst - 1.0) <= 0.05, (n_mode, n_llst)
+
+
+@pytest.mark.slow
+def test_local_growth_matches_the_pse_of_the_discrete_base_flow(default_flow):
+    """The issue's local check against the reference that holds in a developing layer: the
+    PSE (mackopt.flow.pse, non-parallel; marched from x = 1000 on the discrete base flow,
+    every 3rd column, N = 100). -alpha~_i = d/dx ln|p_w| of the B_w response (25 delta0*
+    slope) within 10 % of the PSE's largest wall-pressure rate over [1200, 1730] (measured
+    6.6 %; 3.4 % over [1300, 1730]; the LLST misses by 59 %, the strict xfail above), and
+    within 5 % of it where the PSE rate is above half its maximum (measured 0.3-3.6 %)."""
+    from mackopt.flow.pse import ns_pse
+
+    op, z, pw, _q, _qw = default_flow
+    res = ns_pse(op, op.full_state(z), F, (1000.0, 1900.0))
+    x = op.mesh.x
+    r_ns = np.interp(res.x, x[1:], windowed_growth_rate(x[1:], pw[1:], 25.0))  # x = 0: inlet
+    r_pse = res.growth_rate()
+    m = (res.x >= X_RANGE[0]) & (res.x <= X_RANGE[1])
+    smax = np.max(r_pse[m])
+    assert np.max(np.abs(r_ns[m] - r_pse[m])) <= 0.10 * smax
+    h = m & (r_pse >= 0.5 * smax)
+    assert np.all(np.abs(r_ns[h] / r_pse[h] - 1.0) <= 0.05), r_ns[h] / r_pse[h]
 
 
 @pytest.mark.slow

@@ -50,6 +50,7 @@ __all__ = [
     "Spectrum",
     "LSTSolver",
     "chebyshev_diff",
+    "companion_pencil",
     "algebraic_map",
     "STOKES",
     "MACK",
@@ -247,6 +248,23 @@ class _Ops:
         return self.M10 + 2.0 * alpha * self.M20
 
 
+def companion_pencil(ops: _Ops, omega: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pencil ``A z = alpha B z`` of ``L(alpha, omega) q = 0`` with ``z = [q; alpha q_s]``
+    (``q_s``: the variables with alpha^2 terms, indices ``s``); returns ``A, B, s``."""
+    A0 = ops.M00 + omega * ops.M01
+    n = A0.shape[0]
+    s = np.nonzero(np.any(ops.M20 != 0, axis=0))[0]
+    m = s.size
+    A = np.zeros((n + m, n + m), dtype=complex)
+    B = np.zeros_like(A)
+    A[:n, :n] = A0
+    A[n:, n:] = np.eye(m)
+    B[:n, :n] = -ops.M10
+    B[:n, n:] = -ops.M20[:, s]
+    B[n + np.arange(m), s] = 1.0
+    return A, B, s
+
+
 class LSTSolver:
     """LLST on the similarity base flow ``base`` (see the module docstring for conventions).
 
@@ -401,20 +419,7 @@ class LSTSolver:
 
     # ------------------------------------------------------------------ spatial
     def _companion(self, ops: _Ops, omega: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pencil ``A z = alpha B z`` with ``z = [q; alpha q_s]`` (q_s: the variables with
-        alpha^2 terms)."""
-        A0 = ops.M00 + omega * ops.M01
-        n = A0.shape[0]
-        s = np.nonzero(np.any(ops.M20 != 0, axis=0))[0]
-        m = s.size
-        A = np.zeros((n + m, n + m), dtype=complex)
-        B = np.zeros_like(A)
-        A[:n, :n] = A0
-        A[n:, n:] = np.eye(m)
-        B[:n, :n] = -ops.M10
-        B[:n, n:] = -ops.M20[:, s]
-        B[n + np.arange(m), s] = 1.0
-        return A, B, s
+        return companion_pencil(ops, omega)
 
     def spatial_spectrum(
         self, R: float, omega: float, beta: float = 0.0, shift: complex | None = None
