@@ -160,3 +160,40 @@ def test_lst_map_on_a_base_flow_file(tmp_path, capsys):
              flow_case="other")  # fmt: skip
     assert main(["lst-map", "--out", str(tmp_path / "c"), "--base-flow", str(bdir), *common]) == 2
     assert "'other'" in capsys.readouterr().err
+
+
+def test_flow_pse_writes_resumable_results(tmp_path, capsys):
+    """``mackopt flow pse`` on DIR/base.npz (the coarse mesh's similarity state, as 'flow
+    base' writes it): the PSE per frequency in DIR/pse/pse.json with the LLST beside it,
+    a second call skips what is there, a frequency without a second mode at the start is
+    recorded as an error (the run goes on), and bad options exit 2."""
+    from mackopt.flow.mesh import Mesh, mesh_profile
+    from mackopt.flow.ns2d import NSOperator
+
+    op = NSOperator(Mesh.build(mesh_profile("coarse")))
+    out = tmp_path / "f"
+    out.mkdir()
+    np.savez(out / "base.npz", z=op.initial_guess(), Q=op.q_sim, profile="coarse",
+             case="paper", flow_case="paper")  # fmt: skip
+    args = ["flow", "pse", "--profile", "coarse", "--out", str(out), "--x-range", "1000", "1900"]
+    assert main([*args, "--omegas", "0.237,0.2", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    e = doc["frequencies"]["0.237"]
+    x = np.array(e["x"])
+    assert x[0] >= 1000.0 and x[-1] <= 1900.0 and np.all(np.diff(x) > 0)
+    assert np.isclose(np.diff(x)[0], 3 * np.diff(op.mesh.x)[0])
+    from mackopt.flow.pse import ns_pse
+
+    ref = ns_pse(op, op.full_state(op.initial_guess()), 0.237, (1000.0, 1900.0))  # the same
+    np.testing.assert_allclose(e["growth_rate_p_wall"], ref.growth_rate(), rtol=1e-12)
+    # plausibility: the second mode peaks where the LLST's does (measured 5.0e-3 at 1624 on
+    # this coarse mesh's derivatives; 5.5e-3 at 1609 on the default mesh, docs/flow-ns.md)
+    assert 0.004 < e["max_rate"] < 0.007 and 1400.0 < e["x_max_rate"] < 1800.0
+    assert e["N_end"] > 1.0 and len(e["llst_sigma"]) == x.size
+    assert "second" in doc["frequencies"]["0.2"]["error"]
+    assert (out / "pse" / "pse.png").stat().st_size > 1000
+    assert main([*args, "--omegas", "0.237"]) == 0
+    assert "skipped" in capsys.readouterr().err
+    assert main([*args, "--pse-every", "0"]) == 2
+    assert main(["flow", "pse", "--profile", "coarse", "--out", str(out),
+                 "--x-range", "1900", "1000"]) == 2  # fmt: skip

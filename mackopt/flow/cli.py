@@ -396,10 +396,14 @@ def add_flow(sub: Any) -> None:
             "DATA files for `mackopt ident` (data-feedback.npz, data-feedforward.npz, "
             "sampling 'bilinear': exact at any step) and responses.npz at the --f-range/"
             "--omegas frequencies (default 0.005..0.5, 100) from the same samples. "
+            "pse: the linear PSE (non-parallel second-mode growth) of the base flow at "
+            "--omegas (default 0.237) over --x-range, DIR/pse/pse.json (alpha, wall-pressure "
+            "growth rate and ln amplitude along x; resumable) and pse.png against the LLST. "
             "omega in U_inf/delta0* (= F)."
         ),
     )
-    p.add_argument("action", choices=("base", "responses", "resolvent", "evaluate", "impulse"),
+    p.add_argument("action",
+                   choices=("base", "responses", "resolvent", "evaluate", "impulse", "pse"),
                    help="what to compute")  # fmt: skip
     p.add_argument("--case", choices=("paper",), default="paper", help="flow case")
     p.add_argument("--profile", choices=("coarse", "default", "paper"), default="coarse",
@@ -465,6 +469,12 @@ def add_flow(sub: Any) -> None:
                    help="impulse: number of samples (default 3000)")  # fmt: skip
     p.add_argument("--checkpoint-every", type=int, default=100,
                    help="impulse: resumable state every N samples (default 100)")  # fmt: skip
+    p.add_argument("--x-range", type=float, nargs=2, metavar=("X0", "X1"),
+                   help="pse: first and last station [delta0*] (default 800 and the end "
+                   "of the useful domain; the start needs a second mode of the LLST)")  # fmt: skip
+    p.add_argument("--pse-every", type=int, default=3,
+                   help="pse: step in grid columns (default 3; the step must exceed "
+                   "1/alpha_r)")  # fmt: skip
     p.add_argument("--out", type=Path,
                    help="output directory (default results/flow-CASE-PROFILE[-U+P][-rho+P])",
                    )  # fmt: skip
@@ -518,8 +528,10 @@ def _flow(args: argparse.Namespace) -> int:
     if args.action == "evaluate":
         return _flow_evaluate(args, out, log)
     omegas = None
-    if args.action in ("responses", "resolvent", "impulse"):
+    if args.action in ("responses", "resolvent", "impulse", "pse"):
         default = ["0.005", "0.5", "100"] if args.action == "impulse" else ["0.05", "0.35", "31"]
+        if args.action == "pse" and args.f_range is None:
+            default = ["0.237", "0.237", "1"]
         omegas = args.omegas if args.omegas is not None else _f_range(
             args.f_range if args.f_range is not None else default
         )  # fmt: skip
@@ -533,11 +545,18 @@ def _flow(args: argparse.Namespace) -> int:
         raise FlowError(f"--dt must be finite and > 0, got {args.dt}")
     if args.action == "impulse" and args.samples < 10:
         raise FlowError(f"--samples must be >= 10, got {args.samples}")
+    if args.action == "pse" and args.pse_every < 1:
+        raise FlowError(f"--pse-every must be >= 1, got {args.pse_every}")
+    if args.x_range is not None and not args.x_range[0] < args.x_range[1]:
+        raise FlowError(f"--x-range must be increasing, got {args.x_range}")
     op, z, summary = _base_flow(args, out, log)
     if args.action == "base":
         doc = summary
     elif args.action == "resolvent":
         doc = _flow_resolvent(args, op, z, omegas, out, log)
+        doc["base"] = summary
+    elif args.action == "pse":
+        doc = _flow_pse(args, op, z, omegas, out, log)
         doc["base"] = summary
     else:
         from .sweep import build_model, run_sweep
@@ -562,6 +581,14 @@ def _flow(args: argparse.Namespace) -> int:
         g = ", ".join(f"{w:.4g}: {r[0]:.4g}" for w, r in zip(omegas, doc["gains"], strict=True))
         print(f"resolvent ({args.case}, {args.profile}): sigma_1 at F = {g}; "
               f"{doc['time_s']:.1f} s; files in {doc['out_dir']}/")  # fmt: skip
+    elif args.action == "pse":
+        for F in (f"{w:g}" for w in omegas):
+            e = doc["frequencies"][F]
+            msg = e["error"] if "error" in e else (
+                f"max d/dx ln|p_w| {e['max_rate']:.4g} at x = {e['x_max_rate']:.1f}, ln "
+                f"amplitude {e['N_end']:.3f} over [{e['x'][0]:.1f}, {e['x'][-1]:.1f}]")  # fmt: skip
+            print(f"pse ({args.case}, {args.profile}) F = {F}: {msg}")
+        print(f"files in {out / 'pse'}/")
     elif args.action == "base":
         print(f"base flow ({case.name}, {args.profile}): max|N| = {summary['residual_max']:.2e} "
               f"after {summary['newton_steps']} steps; T_w/T_inf {summary['Tw_range'][0]:.4f}.."
@@ -575,6 +602,79 @@ def _flow(args: argparse.Namespace) -> int:
               f"{len(info['computed'])} computed, {len(info['skipped'])} reused, "
               f"{info['time_s']:.1f} s; {info['path']}")  # fmt: skip
     return 0
+
+
+def _flow_pse(args, op, z, omegas, out: Path, log) -> dict:
+    """The ``pse`` action: the PSE of the base flow at each frequency, written per frequency
+    to DIR/pse/pse.json (frequencies already there are skipped), and pse.png."""
+    from .gas import FlowError
+    from .growth import llst_growth_rate
+    from .pse import ns_pse
+
+    lo, hi = args.x_range if args.x_range is not None else (800.0, op.mesh.config.x_useful)
+    d = out / "pse"
+    d.mkdir(parents=True, exist_ok=True)
+    path = d / "pse.json"
+    key = {"x_range": [lo, hi], "every": args.pse_every, "profile": args.profile}
+    doc = json.loads(path.read_text()) if path.exists() else {}
+    if {k: doc.get(k) for k in key} != key:
+        doc = key | {"frequencies": {}}
+    Q = op.full_state(z)
+    for F in omegas:
+        name = f"{F:g}"
+        if name in doc["frequencies"] and "error" not in doc["frequencies"][name]:
+            log(f"PSE F = {name}: in {path}, skipped")
+            continue
+        t0 = time.perf_counter()
+        try:
+            r = ns_pse(op, Q, F, (lo, hi), every=args.pse_every)
+        except FlowError as e:
+            msg = f"{e} (a later start, --x-range, may have one)" if "mode" in str(e) else str(e)
+            log(f"PSE F = {name} failed: {msg}")
+            doc["frequencies"][name] = {"error": msg}
+            path.write_text(json.dumps(doc, indent=1))
+            continue
+        g, la = r.growth_rate(), r.log_amplitude()
+        try:
+            llst = llst_growth_rate(F, r.x, case=op.case, x_seed=float(r.x[np.argmax(g)]))
+            sigma = llst.sigma.tolist()
+        except FlowError as e:
+            log(f"LLST at F = {name}: {e}")
+            sigma = None
+        k = int(np.argmax(g))
+        doc["frequencies"][name] = r.to_dict() | {
+            "ln_amplitude_p_wall": la.tolist(), "max_rate": float(g[k]),
+            "x_max_rate": float(r.x[k]), "N_end": float(la[-1] - la[0]),
+            "llst_sigma": sigma, "time_s": time.perf_counter() - t0,
+        }  # fmt: skip
+        path.write_text(json.dumps(doc, indent=1))
+        log(f"PSE F = {name}: {r.x.size} stations in {time.perf_counter() - t0:.1f} s, max "
+            f"rate {g[k]:.4g} at x = {r.x[k]:.1f}")  # fmt: skip
+    _plot_pse(doc, d / "pse.png", args.profile)
+    return doc | {"files": [str(path), str(d / "pse.png")]}
+
+
+def _plot_pse(doc: dict, path: Path, profile: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5), constrained_layout=True)
+    for i, (F, e) in enumerate(doc["frequencies"].items()):
+        if "error" in e:
+            continue
+        ax.plot(e["x"], e["growth_rate_p_wall"], color=f"C{i % 10}", label=f"PSE, F = {F}")
+        if e.get("llst_sigma") is not None:
+            ax.plot(e["x"], e["llst_sigma"], color=f"C{i % 10}", ls="--", lw=0.8,
+                    label=f"LLST, F = {F}")  # fmt: skip
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlabel("x [delta0*]")
+    ax.set_ylabel("d/dx ln|p_w| [1/delta0*]")
+    ax.set_title(f"second-mode growth: PSE of the {profile} base flow, LLST (similarity)")
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def _git_commit() -> str | None:
