@@ -336,9 +336,10 @@ def _peak(F: np.ndarray, mag: np.ndarray) -> tuple[float, float]:
     return float(F[i]), Fp
 
 
-def stage_frequencies(op, z, A, out: Path, args, resolvent: bool) -> dict:
-    """|T_zw| at --x-end and z6 over --sweep-F and, with ``resolvent``, the optimal gain at
-    --resolvent-F; one complex LU per frequency, shared by both (resumable: JSON files)."""
+def stage_frequencies(op, z, A, out: Path, args, resolvent: bool, sweep: bool = True) -> dict:
+    """|T_zw| at --x-end and z6 over --sweep-F (with ``sweep``) and, with ``resolvent``, the
+    optimal gain at --resolvent-F; one complex LU per frequency, shared by both (resumable:
+    JSON files)."""
     from mackopt.flow.resolvent import chu_norm, resolvent_gain
 
     B = forcing_vector(op, PAPER_BW).astype(complex)
@@ -354,8 +355,10 @@ def stage_frequencies(op, z, A, out: Path, args, resolvent: bool) -> dict:
         return any(abs(F - f) < 1e-12 for f in lst)
 
     want_r = list(args.resolvent_F) if resolvent else []
-    for F in sorted(set(args.sweep_F) | set(want_r)):
-        need_t, need_r = not has(sw["F"], F), F in want_r and not has(rs["F"], F)
+    want_t = list(args.sweep_F) if sweep else []
+    for F in sorted(set(want_t) | set(want_r)):
+        need_t = F in want_t and not has(sw["F"], F)
+        need_r = F in want_r and not has(rs["F"], F)
         if not (need_t or need_r):
             continue
         lu, t = complex_lu(A, F)
@@ -864,7 +867,8 @@ def main(argv=None) -> int:
                 for name in ("similarity", "ns_base")
             } | {k: v for k, v in r.items() if k not in ("similarity", "ns_base")}  # fmt: skip
         if "sweep" in stages or "resolvent" in stages:
-            summary |= stage_frequencies(op, z, A, out, args, "resolvent" in stages)
+            summary |= stage_frequencies(op, z, A, out, args, "resolvent" in stages,
+                                         "sweep" in stages)  # fmt: skip
     if "llst-base" in stages:
         r = stage_llst_base(op, z, out, args)
         summary["llst_base"] = {k: v for k, v in r.items() if k not in ("similarity", "ns_base")}

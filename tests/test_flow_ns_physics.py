@@ -94,7 +94,7 @@ def default_response(default_flow):
     "branch I (finding 6), two comparable waves near the F/S synchronization up to x = 1383 "
     "and, downstream, the free second mode's own rate shifted downstream (finding 8): "
     "non-parallel growth, which the PSE of the same base flow describes (the response meets "
-    "it within 0.066 of its largest rate: finding 10, the PSE test below)",
+    "it within 0.043 of its largest rate: finding 10, the PSE test below)",
 )
 def test_local_second_mode_growth_matches_llst(default_response):
     """Issue 5: -alpha~_i = d/dx ln|p_w| within 10 % of LLST over x in [1200, 1730]. The
@@ -231,11 +231,11 @@ def test_the_second_mode_grows_alike_in_both_responses_and_as_the_llst_integrate
 @pytest.mark.slow
 def test_local_growth_matches_the_pse_of_the_discrete_base_flow(default_flow):
     """The issue's local check against the reference that holds in a developing layer: the
-    PSE (mackopt.flow.pse, non-parallel; marched from x = 1000 on the discrete base flow,
-    every 3rd column, N = 100). -alpha~_i = d/dx ln|p_w| of the B_w response (25 delta0*
-    slope) within 10 % of the PSE's largest wall-pressure rate over [1200, 1730] (measured
-    6.6 %; 3.4 % over [1300, 1730]; the LLST misses by 59 %, the strict xfail above), and
-    within 5 % of it where the PSE rate is above half its maximum (measured 0.3-3.6 %)."""
+    PSE (mackopt.flow.pse, non-parallel, BDF2; marched from x = 1000 on the discrete base
+    flow, every 3rd column, N = 100). -alpha~_i = d/dx ln|p_w| of the B_w response (25
+    delta0* slope) within 10 % of the PSE's largest wall-pressure rate over [1200, 1730]
+    (measured 4.3 %; implicit Euler 6.6 %; the LLST misses by 59 %, the strict xfail above),
+    and within 5 % of it where the PSE rate is above half its maximum (measured 0-3.3 %)."""
     from mackopt.flow.pse import ns_pse
 
     op, z, pw, _q, _qw = default_flow

@@ -139,13 +139,15 @@ def test_linear_coefficients_are_the_derivatives_of_the_residual():
     np.testing.assert_allclose(lin, fd, rtol=1e-6, atol=1e-8)
 
 
-def test_pse_on_a_parallel_layer_keeps_the_local_mode():
+@pytest.mark.parametrize("scheme", ["euler", "bdf2"])
+def test_pse_on_a_parallel_layer_keeps_the_local_mode(scheme):
     """Identical stations: alpha stays the LLST eigenvalue and the wall pressure grows at
     exactly -alpha_i (the shape does not change)."""
     base = SimilarityBaseFlow(paper_case().base_config())
     R = 1500.0
     omega = 0.237 * R / 2121.0
     solver, cfg, st = _similarity(base, 60, "adiabatic", -2.0 / 3.0)
+    cfg = replace(cfg, scheme=scheme)
     ref = solver.spatial_near(R, omega, omega / 0.92)
     x = np.arange(8) * 2.0 / ref.alpha.real  # steps of 2/alpha_r (> 1/alpha_r: stable)
     res = march(_fluid(base, R, -2.0 / 3.0), x, [st] * x.size, omega, ref.alpha, cfg)
@@ -179,3 +181,32 @@ def test_pse_bad_input():
         Fluid(4.5, -1.0)
     with pytest.raises(FlowError, match="norm_variables"):
         PSEConfig(norm_variables=("rho",))
+
+
+def test_pse_step_convergence_is_first_order_for_euler_and_faster_for_bdf2():
+    """The march on a developing layer (the similarity state of the coarse mesh: V and the
+    streamwise change from the Navier-Stokes model's differences, `ns_pse`), F = 0.237 over
+    [1200, 1800], steps of 1, 2 and 4 grid columns (8-32 delta0*): the ln amplitude at the
+    common stations changes by a factor ~2 per halving with implicit Euler (first order;
+    measured 2.07) and faster with BDF2 (3.3; its first step is Euler), whose differences
+    are also smaller (0.005 against 0.013 at the finest pair)."""
+    from mackopt.flow.mesh import mesh_profile
+    from mackopt.flow.pse import ns_pse
+
+    op = NSOperator(Mesh.build(mesh_profile("coarse")))
+    guess = ns_pse(op, op.q_sim, 0.237, (1200.0, 1220.0), every=1, config=PSEConfig(N=60)).alpha[0]
+    diffs = {}
+    for scheme in ("euler", "bdf2"):
+        runs = {k: ns_pse(op, op.q_sim, 0.237, (1200.0, 1800.0), every=k, alpha_guess=guess,
+                          config=PSEConfig(N=60, scheme=scheme)) for k in (1, 2, 4)}  # fmt: skip
+        xc = runs[4].x
+        la = []
+        for r in runs.values():
+            i = np.searchsorted(r.x, xc)
+            np.testing.assert_allclose(r.x[i], xc)
+            la.append(r.log_amplitude()[i])
+        diffs[scheme] = (np.max(np.abs(la[0] - la[1])), np.max(np.abs(la[1] - la[2])))
+    e1, e2 = diffs["euler"]
+    assert 1.7 < e2 / e1 < 2.4, diffs
+    b1, b2 = diffs["bdf2"]
+    assert b2 / b1 > 2.8 and b1 < 0.5 * e1, diffs

@@ -172,7 +172,9 @@ class PSEConfig:
     """Discretization of the PSE: ``N`` Chebyshev intervals on ``[0, y_max]`` mapped with
     half the points below ``y_half`` (lengths in the base's units), wall condition of the
     temperature disturbance, the normalization iteration (``tol`` on ``|d alpha|`` times the
-    step, ``max_iter``) and the variables of the normalization integral. The default grid
+    step, ``max_iter``), the variables of the normalization integral and the x scheme:
+    ``"bdf2"`` (second-order backward differences from the third station on; the default)
+    or ``"euler"`` (implicit Euler, first order, the classical PSE march). The default grid
     suits the paper's layer in delta0* (delta99 = 6-13 delta0* over x = 400-1900)."""
 
     N: int = 100
@@ -182,6 +184,7 @@ class PSEConfig:
     tol: float = 1e-9
     max_iter: int = 30
     norm_variables: tuple[str, ...] = ("u", "v", "T")
+    scheme: Literal["euler", "bdf2"] = "bdf2"
 
     def __post_init__(self) -> None:
         if int(self.N) != self.N or self.N < 20:
@@ -189,6 +192,8 @@ class PSEConfig:
         if self.wall_disturbance not in ("isothermal", "adiabatic"):
             raise FlowError(f"wall_disturbance must be 'isothermal' or 'adiabatic', got "
                             f"{self.wall_disturbance!r}")  # fmt: skip
+        if self.scheme not in ("euler", "bdf2"):
+            raise FlowError(f"scheme must be 'euler' or 'bdf2', got {self.scheme!r}")
         if not set(self.norm_variables) <= set(VARIABLES) or not self.norm_variables:
             raise FlowError(f"norm_variables must be among {VARIABLES}, got {self.norm_variables}")
         algebraic_map(np.zeros(1), self.y_max, self.y_half)  # validates the mapping
@@ -368,8 +373,8 @@ def march(
     ``stations[k]`` (or ``stations(k)``): the base at ``x[k]`` on the grid of ``config``
     (kind -> (4, N + 1), as :func:`ns_base_stations` or :func:`parallel_station` give). The
     start is the local eigenmode (:class:`LocalOperator`, every base term) nearest
-    ``alpha_guess``. Implicit Euler in x; the steps must exceed ``1/alpha_r`` (the
-    residual ellipticity of the PSE: smaller steps are unstable). Raises
+    ``alpha_guess``. Implicit Euler or BDF2 in x (``config.scheme``); the steps must exceed
+    ``1/alpha_r`` (the residual ellipticity of the PSE: smaller steps are unstable). Raises
     :class:`FlowError` when the normalization iteration does not converge."""
     cfg = config or PSEConfig()
     x = np.asarray(x, dtype=float)
@@ -400,14 +405,24 @@ def march(
                 f"{1 / abs(np.real(alpha)):.3g}: the PSE march is unstable"
             )
         op = LocalOperator(fluid, get(k), cfg, D, D2)
+        # dw/dx at x[k] = c0 w[k] + sum_j c_j w[k - j]: backward Euler or BDF2 (any steps)
+        if cfg.scheme == "bdf2" and k >= 2:
+            hp = x[k - 1] - x[k - 2]
+            c0 = (2.0 * dx + hp) / (dx * (dx + hp))
+            past = (
+                -(dx + hp) / (dx * hp) * out_w[-1].ravel()
+                + dx / (hp * (dx + hp)) * out_w[-2].ravel()
+            )
+        else:
+            c0, past = 1.0 / dx, -w / dx
         a_prev, a, it = alpha, alpha, 0
         while True:
             it += 1
             Mk = op.M(a)
             Mk[op.bc_rows] = 0.0
-            lhs = op.L(a, omega) + Mk / dx + (1j * (a - a_prev) / dx) * op.Mxx
-            w_new = np.linalg.solve(lhs, Mk @ w / dx)
-            dw = (w_new - w)[sel] / dx
+            lhs = op.L(a, omega) + c0 * Mk + (1j * (a - a_prev) / dx) * op.Mxx
+            w_new = np.linalg.solve(lhs, -(Mk @ past))
+            dw = (c0 * w_new + past)[sel]
             num = np.sum(wsel * np.conj(w_new[sel]) * dw)
             corr = -1j * num / np.sum(wsel * np.abs(w_new[sel]) ** 2)
             a = a + corr
