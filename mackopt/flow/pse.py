@@ -218,7 +218,14 @@ class LocalOperator:
     operator with every base-flow term, ``V`` and x-derivatives included), ``M(alpha) =
     -i dL/dalpha`` (coefficient of ``dw/dx``) and ``Mxx`` (of ``d2 w'/dx2``)."""
 
-    def __init__(self, fluid: Fluid, base: dict[str, np.ndarray], config: PSEConfig, D, D2) -> None:
+    def __init__(
+        self,
+        fluid: Fluid,
+        base: dict[str, np.ndarray],
+        config: PSEConfig,
+        D: np.ndarray,
+        D2: np.ndarray,
+    ) -> None:
         C = linear_coefficients(fluid, base)
         n = D.shape[0]
         eye = np.eye(n)
@@ -237,7 +244,7 @@ class LocalOperator:
         self.Mxx = block(C["xx"], eye)
         self.L2 = -self.Mxx
         # boundary rows (index 0 = y_max, n - 1 = wall): u, v, T equations replaced
-        self._bc = np.zeros((4 * n, 4 * n), dtype=complex)
+        bc = np.zeros((4 * n, 4 * n), dtype=complex)
         rows = []
         for var in ("u", "v", "T"):
             k = VARIABLES.index(var)
@@ -245,15 +252,16 @@ class LocalOperator:
                 r = k * n + node
                 rows.append(r)
                 if var == "T" and node == n - 1 and config.wall_disturbance == "adiabatic":
-                    self._bc[r, k * n : (k + 1) * n] = D[n - 1]
+                    bc[r, k * n : (k + 1) * n] = D[n - 1]
                 else:
-                    self._bc[r, r] = 1.0
+                    bc[r, r] = 1.0
         self.bc_rows = np.array(rows)
         for M in (self.Mt, self.L0, self.L1, self.Mxx, self.L2):
             M[self.bc_rows] = 0.0
-        self.L0[self.bc_rows] = self._bc[self.bc_rows]
+        self.L0[self.bc_rows] = bc[self.bc_rows]
 
     def L(self, alpha: complex, omega: float) -> np.ndarray:
+        """``L(alpha, omega)`` [1/length units of the base], boundary rows included."""
         return self.L0 - 1j * omega * self.Mt + alpha * self.L1 + alpha * alpha * self.L2
 
     def M(self, alpha: complex) -> np.ndarray:
@@ -274,7 +282,7 @@ class LocalOperator:
         return shift + 1.0 / nu[ok], V[: 4 * self.n, ok]
 
 
-def _deriv_columns(f: np.ndarray, y_src: np.ndarray, y: np.ndarray) -> np.ndarray:
+def _spline_columns(f: np.ndarray, y_src: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Quintic-spline interpolation in y of columns ``f`` (..., ny_src) onto ``y``."""
     return make_interp_spline(y_src, np.moveaxis(f, -1, 0), k=5)(y).T.reshape(*f.shape[:-1], -1)
 
@@ -312,7 +320,7 @@ def ns_base_stations(op, Q: np.ndarray, columns: Sequence[int], y: np.ndarray) -
     ysrc = op.mesh.y
     out = []
     for c in cols:
-        out.append({k: _deriv_columns(f[:, c, :], ysrc, y) for k, f in fields.items()})
+        out.append({k: _spline_columns(f[:, c, :], ysrc, y) for k, f in fields.items()})
     return out
 
 
@@ -418,8 +426,7 @@ def march(
         a_prev, a, it = alpha, alpha, 0
         while True:
             it += 1
-            Mk = op.M(a)
-            Mk[op.bc_rows] = 0.0
+            Mk = op.M(a)  # zero on the boundary rows
             lhs = op.L(a, omega) + c0 * Mk + (1j * (a - a_prev) / dx) * op.Mxx
             w_new = np.linalg.solve(lhs, -(Mk @ past))
             dw = (c0 * w_new + past)[sel]
