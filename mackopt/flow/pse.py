@@ -122,6 +122,9 @@ def residual(fluid: Fluid, w: dict[str, np.ndarray]) -> np.ndarray:
     mux, muy = mu_T * Tx, mu_T * Ty
     div = ux + vy
     sxy = uy + vx
+    # the viscous forces are written out here as in ns2d.rhs_full on purpose, not shared:
+    # the residual is tested against that code (tests/test_flow_pse.py) and must stay
+    # independent of it
     fvx = (
         mux * (2.0 * ux + lm * div) + mu * ((2.0 + lm) * uxx + lm * vxy)
         + muy * sxy + mu * (uyy + vxy)
