@@ -194,6 +194,18 @@ def test_flow_pse_writes_resumable_results(tmp_path, capsys):
     assert (out / "pse" / "pse.png").stat().st_size > 1000
     assert main([*args, "--omegas", "0.237"]) == 0
     assert "skipped" in capsys.readouterr().err
+    # --similarity: the similarity layer itself at the mesh's columns, no base flow read
+    sim = tmp_path / "s"
+    assert main(["flow", "pse", "--similarity", "--profile", "coarse", "--out", str(sim),
+                 "--x-range", "1000", "1900", "--omegas", "0.237", "--json"]) == 0  # fmt: skip
+    es = json.loads(capsys.readouterr().out)["frequencies"]["0.237"]
+    from mackopt.flow.nfactor import paper_case
+    from mackopt.flow.pse import similarity_pse
+
+    rs = similarity_pse(paper_case(), 0.237, es["x"])
+    np.testing.assert_allclose(es["growth_rate_p_wall"], rs.growth_rate(), rtol=1e-12)
+    assert not (sim / "base.npz").exists()
+    assert main(["flow", "base", "--similarity", "--profile", "coarse", "--out", str(sim)]) == 2
     assert main([*args, "--pse-every", "0"]) == 2
     assert main(["flow", "pse", "--profile", "coarse", "--out", str(out),
                  "--x-range", "1900", "1000"]) == 2  # fmt: skip

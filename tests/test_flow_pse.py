@@ -210,3 +210,24 @@ def test_pse_step_convergence_is_first_order_for_euler_and_faster_for_bdf2():
     assert 1.7 < e2 / e1 < 2.4, diffs
     b1, b2 = diffs["bdf2"]
     assert b2 / b1 > 2.8 and b1 < 0.5 * e1, diffs
+
+
+def test_the_navier_stokes_stations_of_the_similarity_state_are_the_similarity_layer():
+    """Two routes to the same developing base: ``ns_base_stations`` (the model's 4th-order
+    differences on the default mesh, quintic splines onto the Chebyshev grid) of the
+    similarity state, and ``similarity_stations`` (the similarity solution itself, 5-point
+    x differences, Chebyshev y derivatives). The PSE on both: rates within 0.1 % of the
+    largest (asserted 0.5 %), N over [1200, 1730] within 0.07 % (asserted 0.3 %)."""
+    from mackopt.flow.mesh import mesh_profile
+    from mackopt.flow.pse import ns_pse, similarity_pse
+
+    op = NSOperator(Mesh.build(mesh_profile("default")), config=NSConfig(outer_v="similarity"))
+    r1 = ns_pse(op, op.similarity_state(), 0.237, (1000.0, 1900.0), every=6)
+    r2 = similarity_pse(paper_case(), 0.237, r1.x, alpha_guess=r1.alpha[0])
+    g1, g2 = r1.growth_rate(), r2.growth_rate()
+    m = (r1.x >= 1200.0) & (r1.x <= 1730.0)
+    assert np.max(np.abs(g1 - g2)[m]) < 0.005 * np.max(g2[m])
+    n1, n2 = (np.trapezoid(g[m], r1.x[m]) for g in (g1, g2))
+    assert abs(n1 / n2 - 1.0) < 0.003, (n1, n2)
+    with pytest.raises(FlowError, match="leading edge"):
+        similarity_pse(paper_case(), 0.237, [-30.0, 0.0], alpha_guess=0.26)

@@ -472,6 +472,9 @@ def add_flow(sub: Any) -> None:
     p.add_argument("--x-range", type=float, nargs=2, metavar=("X0", "X1"),
                    help="pse: first and last station [delta0*] (default 800 and the end "
                    "of the useful domain; the start needs a second mode of the LLST)")  # fmt: skip
+    p.add_argument("--similarity", action="store_true",
+                   help="pse: on the similarity layer of the case (its own V and streamwise "
+                   "growth; no base flow needed) instead of DIR/base.npz")  # fmt: skip
     p.add_argument("--pse-every", type=int, default=3,
                    help="pse: step in grid columns (default 3; the step must exceed "
                    "1/alpha_r)")  # fmt: skip
@@ -549,7 +552,12 @@ def _flow(args: argparse.Namespace) -> int:
         raise FlowError(f"--pse-every must be >= 1, got {args.pse_every}")
     if args.x_range is not None and not args.x_range[0] < args.x_range[1]:
         raise FlowError(f"--x-range must be increasing, got {args.x_range}")
-    op, z, summary = _base_flow(args, out, log)
+    if args.action == "pse" and args.similarity:
+        op, z, summary = None, None, "similarity layer (no Navier-Stokes base flow)"
+    elif args.similarity:
+        raise FlowError(f"--similarity applies to 'pse', not {args.action!r}")
+    else:
+        op, z, summary = _base_flow(args, out, log)
     if args.action == "base":
         doc = summary
     elif args.action == "resolvent":
@@ -605,21 +613,30 @@ def _flow(args: argparse.Namespace) -> int:
 
 
 def _flow_pse(args, op, z, omegas, out: Path, log) -> dict:
-    """The ``pse`` action: the PSE of the base flow at each frequency, written per frequency
-    to DIR/pse/pse.json (frequencies already there are skipped), and pse.png."""
+    """The ``pse`` action: the PSE of the base flow (``op``, ``z``; ``None``: the similarity
+    layer of the case at the mesh profile's columns) at each frequency, written per
+    frequency to DIR/pse/pse.json (frequencies already there are skipped), and pse.png."""
     from .gas import FlowError
     from .growth import llst_growth_rate
-    from .pse import ns_pse
+    from .mesh import Mesh, mesh_profile
+    from .pse import ns_pse, similarity_pse
 
-    lo, hi = args.x_range if args.x_range is not None else (800.0, op.mesh.config.x_useful)
+    mesh = op.mesh if op is not None else Mesh.build(mesh_profile(args.profile))
+    lo, hi = args.x_range if args.x_range is not None else (800.0, mesh.config.x_useful)
     d = out / "pse"
     d.mkdir(parents=True, exist_ok=True)
     path = d / "pse.json"
-    key = {"x_range": [lo, hi], "every": args.pse_every, "profile": args.profile}
+    key = {"x_range": [lo, hi], "every": args.pse_every, "profile": args.profile,
+           "base_flow": "base.npz" if op is not None else "similarity"}  # fmt: skip
     doc = json.loads(path.read_text()) if path.exists() else {}
     if {k: doc.get(k) for k in key} != key:
         doc = key | {"frequencies": {}}
-    Q = op.full_state(z)
+    if op is not None:
+        Q = op.full_state(z)
+        run = lambda F: ns_pse(op, Q, F, (lo, hi), every=args.pse_every)  # noqa: E731
+    else:
+        xs = mesh.x[(mesh.x >= lo) & (mesh.x <= hi)][:: args.pse_every]
+        run = lambda F: similarity_pse(args.flow_case, F, xs)  # noqa: E731
     for F in omegas:
         name = f"{F:g}"
         if name in doc["frequencies"] and "error" not in doc["frequencies"][name]:
@@ -627,7 +644,7 @@ def _flow_pse(args, op, z, omegas, out: Path, log) -> dict:
             continue
         t0 = time.perf_counter()
         try:
-            r = ns_pse(op, Q, F, (lo, hi), every=args.pse_every)
+            r = run(F)
         except FlowError as e:
             msg = f"{e} (a later start, --x-range, may have one)" if "mode" in str(e) else str(e)
             log(f"PSE F = {name} failed: {msg}")
@@ -636,7 +653,7 @@ def _flow_pse(args, op, z, omegas, out: Path, log) -> dict:
             continue
         g, la = r.growth_rate(), r.log_amplitude()
         try:
-            llst = llst_growth_rate(F, r.x, case=op.case, x_seed=float(r.x[np.argmax(g)]))
+            llst = llst_growth_rate(F, r.x, case=args.flow_case, x_seed=float(r.x[np.argmax(g)]))
             sigma = llst.sigma.tolist()
         except FlowError as e:
             log(f"LLST at F = {name}: {e}")
@@ -650,11 +667,12 @@ def _flow_pse(args, op, z, omegas, out: Path, log) -> dict:
         path.write_text(json.dumps(doc, indent=1))
         log(f"PSE F = {name}: {r.x.size} stations in {time.perf_counter() - t0:.1f} s, max "
             f"rate {g[k]:.4g} at x = {r.x[k]:.1f}")  # fmt: skip
-    _plot_pse(doc, d / "pse.png", args.profile)
+    _plot_pse(doc, d / "pse.png", f"{args.profile} base flow" if op is not None else
+              "similarity layer")  # fmt: skip
     return doc | {"files": [str(path), str(d / "pse.png")]}
 
 
-def _plot_pse(doc: dict, path: Path, profile: str) -> None:
+def _plot_pse(doc: dict, path: Path, base: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -671,7 +689,7 @@ def _plot_pse(doc: dict, path: Path, profile: str) -> None:
     ax.axhline(0.0, color="k", lw=0.5)
     ax.set_xlabel("x [delta0*]")
     ax.set_ylabel("d/dx ln|p_w| [1/delta0*]")
-    ax.set_title(f"second-mode growth: PSE of the {profile} base flow, LLST (similarity)")
+    ax.set_title(f"second-mode growth: PSE of the {base}, LLST (similarity)")
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=110)
     plt.close(fig)

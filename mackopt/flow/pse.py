@@ -64,6 +64,8 @@ __all__ = [
     "ns_base_stations",
     "march",
     "ns_pse",
+    "similarity_stations",
+    "similarity_pse",
 ]
 
 VARIABLES = ("u", "v", "T", "p")
@@ -452,6 +454,19 @@ def march(
     return PSEResult(float(omega), x, np.array(out_a), np.array(out_w), y, np.array(out_it))
 
 
+def _second_mode_guess(case, omega: float, x: np.ndarray, re0: float) -> complex:
+    """The similarity LLST's second mode at ``x[0]`` [1/delta0*] (``alpha Re_delta0*/R``)."""
+    from .growth import llst_growth_rate
+
+    g = llst_growth_rate(float(omega), x[:3], case=case, x_seed=float(x[0]))
+    return complex(g.alpha[0] * re0 / g.R[0])
+
+
+def _default_config(wall_temperature) -> PSEConfig:
+    """The disturbance wall condition of the base's wall: T' = 0 on an isothermal wall."""
+    return PSEConfig(wall_disturbance="adiabatic" if wall_temperature is None else "isothermal")
+
+
 def ns_pse(
     op,
     Q: np.ndarray,
@@ -468,19 +483,73 @@ def ns_pse(
 
     The start is the local mode nearest ``alpha_guess`` [1/delta0*]; by default the
     similarity LLST's second mode at the first station (:func:`~mackopt.flow.growth.
-    llst_growth_rate`, ``alpha Re_delta0*/R``)."""
-    from .growth import llst_growth_rate
-
+    llst_growth_rate`, ``alpha Re_delta0*/R``). The default ``config`` has the disturbance
+    wall condition of the model's wall (adiabatic: dT'/dy = 0; isothermal: T' = 0)."""
     x = op.mesh.x
     lo, hi = (float(v) for v in x_range)
     cols = np.flatnonzero((x >= lo) & (x <= hi))[:: int(every)]
     if cols.size < 2:
         raise FlowError(f"fewer than two grid columns in x_range = {x_range}")
-    cfg = config or PSEConfig()
+    cfg = config or _default_config(op.Tw)
     if alpha_guess is None:
-        g = llst_growth_rate(float(omega), x[cols[:3]], case=op.case, x_seed=float(x[cols[0]]))
-        alpha_guess = complex(g.alpha[0] * op.Re / g.R[0])
+        alpha_guess = _second_mode_guess(op.case, omega, x[cols], op.Re)
     y = cfg.grid()[0]
     stations = ns_base_stations(op, Q, cols, y)
     fluid = Fluid(op.mach, op.Re, op.Pr, op.gamma, op.s, op.lambda_mu)
     return march(fluid, x[cols], stations, omega, alpha_guess, cfg, progress)
+
+
+def similarity_stations(case, x: Sequence[float], config: PSEConfig, h: float = 0.5) -> list[dict]:
+    """PSE stations of the similarity layer of ``case`` (:class:`~mackopt.flow.nfactor.
+    FlowCase`) at ``x`` [delta0* from the inlet] on the Chebyshev grid of ``config`` (y in
+    delta0*): free-stream units, the layer's own ``V``, uniform pressure; x-derivatives by
+    5-point differences of step ``h`` [delta0*], y-derivatives by the grid's Chebyshev
+    differentiation. No Navier-Stokes model needed."""
+    from .baseflow import SimilarityBaseFlow
+
+    base = SimilarityBaseFlow(case.base_config())
+    sc = case.scales(base)
+    y, D, D2, _ = config.grid()
+    p_e = 1.0 / (case.freestream.gas.gamma * case.freestream.mach**2)
+
+    def fields(xx: float) -> np.ndarray:
+        if xx + sc.x0 <= 0:
+            raise FlowError(f"x = {xx:g} is at or before the leading edge (x0 = {sc.x0:g})")
+        lstar, R = float(sc.lstar(xx)), float(sc.R(xx))
+        pr = base.profiles(y / lstar, R=1.0)
+        return np.stack([pr.u, pr.v / R, pr.T, np.full_like(y, p_e)])
+
+    out = []
+    for xk in np.asarray(x, dtype=float):
+        f = [fields(xk + j * h) for j in (-2, -1, 0, 1, 2)]
+        wx = (f[0] - 8.0 * f[1] + 8.0 * f[3] - f[4]) / (12.0 * h)
+        wxx = (-f[0] + 16.0 * f[1] - 30.0 * f[2] + 16.0 * f[3] - f[4]) / (12.0 * h * h)
+        w0 = f[2]
+        out.append({"0": w0, "x": wx, "xx": wxx, "y": w0 @ D.T, "yy": w0 @ D2.T, "xy": wx @ D.T})
+    return out
+
+
+def similarity_pse(
+    case,
+    omega: float,
+    x: Sequence[float],
+    config: PSEConfig | None = None,
+    alpha_guess: complex | None = None,
+    progress: Callable[[int, float, complex, int], None] | None = None,
+) -> PSEResult:
+    """The PSE of a wave of frequency ``omega`` (``2 pi f delta0*/U_inf``) in the similarity
+    layer of ``case`` (any free stream and wall of :class:`~mackopt.flow.nfactor.FlowCase`),
+    at the stations ``x`` [delta0* from the inlet]; free-stream units, ``Re =
+    Re_delta0*``. Start and default config as :func:`ns_pse`."""
+    from .baseflow import SimilarityBaseFlow
+
+    x = np.asarray(x, dtype=float)
+    base = SimilarityBaseFlow(case.base_config())
+    sc = case.scales(base)
+    fs = case.freestream
+    cfg = config or _default_config(case.Tw)
+    if alpha_guess is None:
+        alpha_guess = _second_mode_guess(case, omega, x, sc.re_delta0)
+    stations = similarity_stations(case, x, cfg)
+    fluid = Fluid(fs.mach, sc.re_delta0, fs.gas.Pr, fs.gas.gamma, fs.gas.S / fs.T, case.lambda_mu)
+    return march(fluid, x, stations, omega, alpha_guess, cfg, progress)
