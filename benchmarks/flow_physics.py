@@ -709,25 +709,14 @@ def stage_pse(op, z, out: Path, args) -> dict:
 
 
 def _plot_pse(x, curves: dict, path: Path, name: str, F: float) -> None:
-    import matplotlib
+    from mackopt.flow.pse import plot_growth_rates
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 4.5), constrained_layout=True)
     style = {"PSE": ("k", "-"), "PSE (every 2nd column)": ("k", ":"),
              "LLST (similarity)": ("C7", "--"), "NS B_w": ("C3", "-"),
              "NS resolvent": ("C0", "-.")}  # fmt: skip
-    for k, v in curves.items():
-        c, ls = style[k]
-        ax.plot(x, v, color=c, ls=ls, label=k)
-    ax.axhline(0.0, color="k", lw=0.5)
-    ax.set_xlabel("x [delta0*]")
-    ax.set_ylabel("d/dx ln|p_w| [1/delta0*]")
-    ax.set_title(f"wall-pressure growth rate, F = {F:g}, mesh {name}: NS, PSE, LLST")
-    ax.legend(fontsize=8)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    series = [(x, v, k, {"color": style[k][0], "ls": style[k][1]}) for k, v in curves.items()]
+    plot_growth_rates(series, path, f"wall-pressure growth rate, F = {F:g}, mesh {name}: "
+                      "NS, PSE, LLST")  # fmt: skip
 
 
 def stage_parallel(cfg: MeshConfig, ns: NSConfig, out: Path, args) -> dict:

@@ -673,26 +673,18 @@ def _flow_pse(args, op, z, omegas, out: Path, log) -> dict:
 
 
 def _plot_pse(doc: dict, path: Path, base: str) -> None:
-    import matplotlib
+    from .pse import plot_growth_rates
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 4.5), constrained_layout=True)
+    series = []
     for i, (F, e) in enumerate(doc["frequencies"].items()):
         if "error" in e:
             continue
-        ax.plot(e["x"], e["growth_rate_p_wall"], color=f"C{i % 10}", label=f"PSE, F = {F}")
+        c = f"C{i % 10}"
+        series.append((e["x"], e["growth_rate_p_wall"], f"PSE, F = {F}", {"color": c}))
         if e.get("llst_sigma") is not None:
-            ax.plot(e["x"], e["llst_sigma"], color=f"C{i % 10}", ls="--", lw=0.8,
-                    label=f"LLST, F = {F}")  # fmt: skip
-    ax.axhline(0.0, color="k", lw=0.5)
-    ax.set_xlabel("x [delta0*]")
-    ax.set_ylabel("d/dx ln|p_w| [1/delta0*]")
-    ax.set_title(f"second-mode growth: PSE of the {base}, LLST (similarity)")
-    ax.legend(fontsize=8)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+            series.append((e["x"], e["llst_sigma"], f"LLST, F = {F}",
+                           {"color": c, "ls": "--", "lw": 0.8}))  # fmt: skip
+    plot_growth_rates(series, path, f"second-mode growth: PSE of the {base}, LLST (similarity)")
 
 
 def _git_commit() -> str | None:

@@ -51,6 +51,7 @@ __all__ = [
     "LSTSolver",
     "chebyshev_diff",
     "companion_pencil",
+    "pencil_eigenvalues",
     "algebraic_map",
     "STOKES",
     "MACK",
@@ -265,6 +266,18 @@ def companion_pencil(ops: _Ops, omega: float) -> tuple[np.ndarray, np.ndarray, n
     return A, B, s
 
 
+def pencil_eigenvalues(
+    A: np.ndarray, B: np.ndarray, shift: complex, rtol: float = 1e-9
+) -> tuple[np.ndarray, np.ndarray]:
+    """Finite eigenvalues ``alpha`` of ``A z = alpha B z`` and their eigenvectors, as the
+    standard eigenproblem of ``(A - s B)^{-1} B`` (LAPACK geev, several times faster than
+    the QZ algorithm): ``alpha = s + 1/nu`` for ``|nu| > rtol max |nu|``."""
+    T = sla.lu_solve(sla.lu_factor(A - shift * B, check_finite=False), B, check_finite=False)
+    nu, V = np.linalg.eig(T)
+    ok = np.abs(nu) > rtol * np.max(np.abs(nu))
+    return shift + 1.0 / nu[ok], V[:, ok]
+
+
 class LSTSolver:
     """LLST on the similarity base flow ``base`` (see the module docstring for conventions).
 
@@ -434,11 +447,8 @@ class LSTSolver:
         omega = float(omega)
         A, B, _ = self._companion(ops, omega)
         sig = complex(1.1 * omega + 1e-3) if shift is None else complex(shift)
-        T = sla.lu_solve(sla.lu_factor(A - sig * B, check_finite=False), B, check_finite=False)
-        nu, V = np.linalg.eig(T)
-        ok = np.abs(nu) > 1e-9 * np.max(np.abs(nu))
-        w = sig + 1.0 / nu[ok]
-        V = V[: ops.M00.shape[0], ok]
+        w, V = pencil_eigenvalues(A, B, sig)
+        V = V[: ops.M00.shape[0]]
         keep = np.abs(w) < 1e3
         w, V = w[keep], V[:, keep]
         order = np.argsort(np.imag(w))

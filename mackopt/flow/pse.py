@@ -45,11 +45,10 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-import scipy.linalg as sla
 from scipy.interpolate import make_interp_spline
 
 from .gas import FlowError
-from .lst import _Ops, algebraic_map, chebyshev_diff, companion_pencil
+from .lst import _Ops, algebraic_map, chebyshev_diff, companion_pencil, pencil_eigenvalues
 
 __all__ = [
     "VARIABLES",
@@ -66,6 +65,7 @@ __all__ = [
     "ns_pse",
     "similarity_stations",
     "similarity_pse",
+    "plot_growth_rates",
 ]
 
 VARIABLES = ("u", "v", "T", "p")
@@ -281,10 +281,8 @@ class LocalOperator:
         """All finite spatial eigenvalues ``alpha`` of ``L(alpha, omega) w = 0`` and their
         eigenvectors (4 n, k), by the companion pencil shifted at ``shift``."""
         A, B, _ = companion_pencil(self.ops(), float(omega))
-        T = sla.lu_solve(sla.lu_factor(A - shift * B, check_finite=False), B, check_finite=False)
-        nu, V = np.linalg.eig(T)
-        ok = np.abs(nu) > 1e-12 * np.max(np.abs(nu))
-        return shift + 1.0 / nu[ok], V[: 4 * self.n, ok]
+        alphas, V = pencil_eigenvalues(A, B, complex(shift), rtol=1e-12)
+        return alphas, V[: 4 * self.n]
 
 
 def _spline_columns(f: np.ndarray, y_src: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -553,3 +551,25 @@ def similarity_pse(
     stations = similarity_stations(case, x, cfg)
     fluid = Fluid(fs.mach, sc.re_delta0, fs.gas.Pr, fs.gas.gamma, fs.gas.S / fs.T, case.lambda_mu)
     return march(fluid, x, stations, omega, alpha_guess, cfg, progress)
+
+
+def plot_growth_rates(
+    series: Sequence[tuple[np.ndarray, np.ndarray, str, dict]], path, title: str
+) -> None:
+    """PNG of wall-pressure growth rates d/dx ln|p_w| [1/delta0*] along x [delta0*]:
+    ``series`` of ``(x, rate, label, matplotlib line style dict)``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5), constrained_layout=True)
+    for x, rate, label, style in series:
+        ax.plot(x, rate, label=label, **style)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlabel("x [delta0*]")
+    ax.set_ylabel("d/dx ln|p_w| [1/delta0*]")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
