@@ -19,6 +19,7 @@ from scipy.interpolate import BarycentricInterpolator
 from mackopt.flow.baseflow import SimilarityBaseFlow
 from mackopt.flow.gas import FlowError, FreeStream
 from mackopt.flow.growth import llst_growth_rate
+from mackopt.flow.lst import companion_pencil
 from mackopt.flow.mesh import Mesh
 from mackopt.flow.modes import discrete_modes
 from mackopt.flow.nfactor import _solver_for, continuation, paper_case
@@ -65,7 +66,7 @@ def test_coefficients_of_a_sum_of_eigenvectors_are_exact(station):
 def test_left_eigenvector_refuses_a_non_eigenvalue(station):
     solver, R, om, _, second = station
     l = left_eigenvector(solver, R, om, second.alpha)
-    A, B, _ = solver._companion(solver.operators(R), om)
+    A, B, _ = companion_pencil(solver.operators(R), om)
     assert np.linalg.norm(l.conj() @ (A - second.alpha * B)) <= 1e-9 * np.linalg.norm(A, 1)
     with pytest.raises(FlowError, match="not an eigenvalue"):
         left_eigenvector(solver, R, om, second.alpha * 1.01)

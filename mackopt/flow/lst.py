@@ -431,9 +431,6 @@ class LSTSolver:
         return ops
 
     # ------------------------------------------------------------------ spatial
-    def _companion(self, ops: _Ops, omega: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return companion_pencil(ops, omega)
-
     def spatial_spectrum(
         self, R: float, omega: float, beta: float = 0.0, shift: complex | None = None
     ) -> Spectrum:
@@ -445,7 +442,7 @@ class LSTSolver:
         """
         ops = self.operators(R, beta)
         omega = float(omega)
-        A, B, _ = self._companion(ops, omega)
+        A, B, _ = companion_pencil(ops, omega)
         sig = complex(1.1 * omega + 1e-3) if shift is None else complex(shift)
         w, V = pencil_eigenvalues(A, B, sig)
         V = V[: ops.M00.shape[0]]
@@ -483,7 +480,7 @@ class LSTSolver:
         omega = float(omega)
         guess = complex(guess)
         radius = 0.25 * abs(guess) + 0.01 if radius is None else float(radius)
-        A, B, _ = self._companion(ops, omega)
+        A, B, _ = companion_pencil(ops, omega)
         lu = sla.lu_factor(A - guess * B, check_finite=False)
         op = LinearOperator(
             A.shape, matvec=lambda x: sla.lu_solve(lu, B @ x, check_finite=False), dtype=complex

@@ -41,7 +41,7 @@ from scipy.interpolate import make_interp_spline
 
 from .gas import FlowError
 from .growth import LLSTGrowth, llst_growth_rate, log_growth_rate, windowed_growth_rate
-from .lst import LSTSolver, Mode
+from .lst import LSTSolver, Mode, companion_pencil
 from .nfactor import FlowCase, _solver_for, paper_case
 from .stations import StationBaseFlow, StationLSTSolver
 
@@ -67,8 +67,8 @@ equations see."""
 
 
 def _pencil(solver: LSTSolver, R: float, omega: float):
-    """``(A, B, s)`` of the companion pencil at ``(R, omega)`` (``LSTSolver._companion``)."""
-    return solver._companion(solver.operators(R), float(omega))
+    """``(A, B, s)`` of the companion pencil at ``(R, omega)`` (``lst.companion_pencil``)."""
+    return companion_pencil(solver.operators(R), float(omega))
 
 
 def _stack(solver: LSTSolver, s: np.ndarray, q, alpha_q) -> np.ndarray:
