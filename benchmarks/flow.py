@@ -7,7 +7,9 @@ and B_u to the paper's sensors; with the 200-frequency sweep's time extrapolated
 ``200 t / jobs``, ``jobs`` = the workers that fit the available memory and the cores) and
 ``impulse`` (Crank-Nicolson impulse responses of B_w and B_u to the paper's sensors,
 ``--steps`` steps of h = 0.25 at the base flow: the per-step cost; a decayed record needs
-~10^4 steps).
+~10^4 steps); ``lu-ooc`` (PARDISO only: the complex LU of ``lu-complex`` kept out of core,
+its files in a folder under ``--ooc-dir``, with the memory limited to ``--ooc-gib``; the
+printed ratios are against the in-core ``lu-complex`` of the same run when it ran).
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python benchmarks/flow.py \
         [--profiles coarse,default] [--max-gib 8] [--tasks frequency,impulse] [--base DIR]
@@ -28,6 +30,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -35,7 +38,7 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
 ORDERS = ("NATURAL", "COLAMD", "MMD_AT_PLUS_A")
-TASKS = ("jacobian", "base", "lu-real", "lu-complex", "resolvent", "frequency", "impulse")
+TASKS = ("jacobian", "base", "lu-real", "lu-complex", "resolvent", "frequency", "impulse", "lu-ooc")
 SWEEP = 200  # frequencies of the extrapolated sweep
 
 
@@ -53,7 +56,8 @@ def _base_state(op, profile: str, ordering: str, base: str):
         return np.array(d["z"])
 
 
-def _child(task: str, profile: str, ordering: str, steps: int = 200, base: str = "") -> dict:
+def _child(task: str, profile: str, ordering: str, steps: int = 200, base: str = "",
+           ooc: tuple[str, float] = ("", 0.0)) -> dict:  # fmt: skip
     import resource
 
     import numpy as np
@@ -125,15 +129,24 @@ def _child(task: str, profile: str, ordering: str, steps: int = 200, base: str =
         out["t_jacobian"] = time.perf_counter() - t
         out["nnz"] = int(J.nnz)
         out["colours"] = op.n_colours
-    else:  # lu-real / lu-complex at the similarity state
+    else:  # lu-real / lu-complex / lu-ooc at the similarity state
         J = op.jacobian(z)
         A = J if task == "lu-real" else (1j * 0.237 * sp.identity(op.n) - J)
+        kw = {"out_of_core": ooc[0], "max_gib": ooc[1]} if task == "lu-ooc" else {}
         t = time.perf_counter()
-        lu = lu_factor(A.tocsc(), ordering)
+        lu = lu_factor(A.tocsc(), ordering, **kw)
         out["t_lu"] = time.perf_counter() - t
         out["lu_nnz"] = int(lu.L.nnz + lu.U.nnz)
+        if task == "lu-ooc":
+            folder = Path(lu._ooc_dir)
+            out.update(out_of_core=lu.out_of_core, max_gib=ooc[1],
+                       files_gib=sum(f.stat().st_size for f in folder.iterdir()) / 2**30,
+                       in_core_estimate_gib=lu.peak_bytes / 2**30)  # fmt: skip
         r = np.ones(op.n)
-        out["solve_residual"] = float(np.abs(A @ lu.solve(r) - r).max())
+        t = time.perf_counter()
+        x = lu.solve(r)
+        out["t_solve"] = time.perf_counter() - t
+        out["solve_residual"] = float(np.abs(A @ x - r).max())
     out["ordering"] = ordering
     out["peak_rss_gib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     return out
@@ -147,10 +160,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tasks", default=",".join(TASKS[:4]), help=f"subset of {TASKS}")
     ap.add_argument("--steps", type=int, default=200, help="CN steps of the impulse task")
     ap.add_argument("--base", default="", metavar="DIR", help="read DIR/base.npz (no Newton)")
+    ap.add_argument("--ooc-dir", default=tempfile.gettempdir(), help="lu-ooc: file folder")
+    ap.add_argument("--ooc-gib", type=float, default=3.0, help="lu-ooc: memory limit [GiB]")
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
-        print(json.dumps(_child(*a.child, steps=a.steps, base=a.base)))
+        ooc = (a.ooc_dir, a.ooc_gib)
+        print(json.dumps(_child(*a.child, steps=a.steps, base=a.base, ooc=ooc)))
         return 0
     from mackopt.flow.linsolve import pardiso_available
     from mackopt.flow.mesh import mesh_profile
@@ -170,6 +186,11 @@ def main(argv: list[str] | None = None) -> int:
         tasks = [(t, "NATURAL") for t in ("jacobian", "base") if t in wanted]
         tasks += [(t, o) for t in ("lu-real", "lu-complex") if t in wanted for o in orders]
         tasks += [(t, "NATURAL") for t in ("resolvent", "frequency", "impulse") if t in wanted]
+        if "lu-ooc" in wanted:
+            if not pardiso:
+                print("lu-ooc skipped: out-of-core factors need PARDISO", flush=True)
+            else:
+                tasks.append(("lu-ooc", "NATURAL"))
         for task, order in tasks:
             cplx = task in ("lu-complex", "resolvent", "frequency")
             big = (not pardiso and task != "jacobian"
@@ -179,6 +200,7 @@ def main(argv: list[str] | None = None) -> int:
                 rec = {"task": task, "profile": prof, "ordering": order, "n": n, "skipped": why}
             else:
                 cmd = [sys.executable, __file__, "--steps", str(a.steps), "--base", a.base,
+                       "--ooc-dir", a.ooc_dir, "--ooc-gib", str(a.ooc_gib),
                        "--child", task, prof, order]  # fmt: skip
                 try:
                     p = subprocess.run(cmd, capture_output=True, text=True, timeout=a.timeout)
@@ -193,6 +215,15 @@ def main(argv: list[str] | None = None) -> int:
             rec["lu_backend"] = "PARDISO (METIS)" if pardiso else f"SuperLU {order}"
             results.append(rec)
             print(json.dumps({k: v for k, v in rec.items() if k != "history"}), flush=True)
+            ref = [r for r in results if r.get("task") == "lu-complex" and r["profile"] == prof]
+            if task == "lu-ooc" and ref and "t_lu" in ref[0] and "t_lu" in rec:
+                r0 = ref[0]
+                print(
+                    f"    out of core / in core: factor {rec['t_lu'] / r0['t_lu']:.2f}x, "
+                    f"solve {rec['t_solve'] / r0['t_solve']:.2f}x, peak RSS "
+                    f"{rec['peak_rss_gib'] / r0['peak_rss_gib']:.2f}x",
+                    flush=True,
+                )
             if "history" in rec:
                 for h in rec["history"]:
                     line = f"    newton {h[0]}: max|N| {h[1]:.3e}  jac {h[2]:.1f} s"

@@ -114,10 +114,15 @@ def test_single_precision_factor_is_refined_and_chosen_when_double_does_not_fit(
     b = np.random.default_rng(6).standard_normal(n) * (1 + 1j if kind == "complex" else 1)
     x_ref = spl.splu(A, permc_spec="NATURAL").solve(b)
     double = lu_factor(A, solver="pardiso", precision="double")
-    limit = 0.8 * double.peak_bytes / 2**30
+    single = lu_factor(A, solver="pardiso", precision="single")
+    # on this small matrix the symbolic phase's memory (iparm(15)) is most of the peak, so
+    # the single-precision estimate is 0.85-0.91 of the double one (MKL 2026.2.2)
+    assert single.peak_bytes < double.peak_bytes
+    limit = 0.5 * (single.peak_bytes + double.peak_bytes) / 2**30
     double.free()
+    single.free()
     lu = lu_factor(A, solver="pardiso", max_gib=limit, precision="auto")
-    assert lu.single and lu.peak_bytes < 0.8 * double.peak_bytes
+    assert lu.single and lu.peak_bytes < double.peak_bytes
     for trans in ("N", "H"):
         xr = spl.splu(A, permc_spec="NATURAL").solve(b, trans=trans)
         x = lu.solve(b, trans=trans)
@@ -135,3 +140,58 @@ def test_gmres_takes_over_when_refinement_is_not_allowed(jac):
     x = lu.solve(b)
     assert lu.last_steps > 0 and lu.last_residual <= 1e-12
     assert np.linalg.norm(A @ x - b) <= 1e-12 * np.linalg.norm(b)
+
+
+_OOC_ENV = ("MKL_PARDISO_OOC_PATH", "MKL_PARDISO_OOC_MAX_CORE_SIZE")
+
+
+@pytest.fixture(scope="module")
+def jac_ooc():
+    """12 948 unknowns: big enough for a core budget above MKL's floor (~4 MB)."""
+    op = NSOperator(Mesh.build(box_mesh("ooc", nx=80, ny=40)))
+    return op.jacobian(op.initial_guess()).tocsc()
+
+
+@needs_pardiso
+@pytest.mark.parametrize("kind", ["real", "complex"])
+def test_out_of_core_factor_solves_like_splu_and_removes_its_files(jac_ooc, kind, tmp_path):
+    A = _matrices(jac_ooc)[kind]
+    n = A.shape[0]
+    rng = np.random.default_rng(8)
+    B = rng.standard_normal((n, 2)) + (1j * rng.standard_normal((n, 2)) if kind == "complex" else 0)
+    ref = spl.splu(A, permc_spec="NATURAL")
+    incore = lu_factor(A, solver="pardiso", out_of_core=tmp_path)  # fits: stays in core
+    assert not incore.out_of_core and not any(tmp_path.iterdir().__next__().iterdir())
+    limit = 0.8 * incore.peak_bytes / 2**30  # OOC; 0.3-0.5 of it is below MKL's need (-9)
+    incore.free()
+    assert not list(tmp_path.iterdir())
+    lu = lu_factor(A, solver="pardiso", max_gib=limit, out_of_core=tmp_path)
+    (folder,) = tmp_path.iterdir()
+    files = sorted(p.name for p in folder.iterdir())
+    assert lu.out_of_core and any(f.startswith("mkl_pardiso") for f in files), files
+    assert all(k not in __import__("os").environ for k in _OOC_ENV)  # set per call only
+    for trans in ("N", "T", "H"):
+        x_ref = ref.solve(B, trans=trans)
+        assert np.linalg.norm(lu.solve(B, trans=trans) - x_ref) <= 1e-10 * np.linalg.norm(x_ref)
+    lu.free()
+    assert not list(tmp_path.iterdir())
+
+
+@needs_pardiso
+def test_out_of_core_checks_its_minimum_memory_and_the_disk(jac, tmp_path, monkeypatch):
+    A = _matrices(jac)["complex"]
+    # refused by iparm(63) when PARDISO reports it, else by MKL's error -9, both named
+    with pytest.raises(FlowError, match="minimum OOC memory .* core budget|-9 .* core budget"):
+        lu_factor(A, solver="pardiso", max_gib=1e-7, out_of_core=tmp_path)
+    peak = linsolve.PardisoLU(A).peak_bytes
+    usage = linsolve.shutil.disk_usage(tmp_path)
+    monkeypatch.setattr(linsolve.shutil, "disk_usage", lambda p: usage._replace(free=1000))
+    with pytest.raises(FlowError, match=r"factor files need .* GiB free on the disk"):
+        lu_factor(A, solver="pardiso", max_gib=0.5 * peak / 2**30, out_of_core=tmp_path)
+    assert not list(tmp_path.iterdir())  # nothing left behind by the refusals
+
+
+def test_out_of_core_needs_pardiso(jac, tmp_path, monkeypatch):
+    monkeypatch.setenv("MACKOPT_LU_OOC_DIR", str(tmp_path))
+    with pytest.raises(FlowError, match="needs the PARDISO back end"):
+        lu_factor(jac, solver="splu")

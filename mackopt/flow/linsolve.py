@@ -18,12 +18,23 @@ environment variable ``MACKOPT_LU``) takes PARDISO when it can be loaded, else S
 allowed memory is ``max_gib`` (or ``MACKOPT_LU_MAX_GIB``), default the available memory
 (``MemAvailable`` of /proc/meminfo, else the physical memory); an estimate above it raises
 :class:`FlowError` before factorizing.
+
+Out of core (PARDISO only): with ``out_of_core=DIR`` (or ``MACKOPT_LU_OOC_DIR``) a factor
+whose in-core estimate does not fit the allowed memory is written to files in a private
+folder under DIR (MKL's OOC mode, ``iparm(60) = 2``, with the core budget
+``MKL_PARDISO_OOC_MAX_CORE_SIZE`` = 0.8 of the allowed memory); the memory check is then
+against PARDISO's minimum OOC memory (``iparm(63)``) and the free disk space against the
+in-core estimate. The files are removed with the factor. Slower: the solves stream the
+files (docs/flow-ns.md, "Out of core").
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
+import shutil
+import tempfile
 
 import numpy as np
 import scipy.sparse as sp
@@ -164,7 +175,8 @@ class PardisoLU:
     _PIVOT_EXP = {False: 13, True: 13}  # MKL's default for unsymmetric matrices
 
     def __init__(self, A, max_gib: float | None = None, single: bool = False,
-                 rtol: float = 1e-12, max_refine: int = 30) -> None:  # fmt: skip
+                 rtol: float = 1e-12, max_refine: int = 30,
+                 out_of_core: str | os.PathLike | None = None) -> None:  # fmt: skip
         f = _mkl()
         if f is None:
             raise FlowError("PARDISO is not available (pip install pypardiso)")
@@ -204,21 +216,95 @@ class PardisoLU:
         self.iparm[34] = 0  # one-based ia, ja
         self.iparm[27] = 1 if self.single else 0  # single-precision factor
         self._alive = False
-        self._call(11, np.zeros(0, self.dtype), np.zeros(0, self.dtype), 1)
-        self._alive = True
-        kb = self.iparm[14:17].astype(np.int64)
-        self.peak_bytes = float(max(kb[0], kb[1] + kb[2])) * 1024.0
-        _check(self.peak_bytes, f"PARDISO LU of n = {n} ({'complex' if self.complex else 'real'})",
-               max_gib, "use precision='single' (half the memory), a coarser mesh or a machine "
-               "with more memory" if not self.single else "use a coarser mesh or a machine "
-               "with more memory")  # fmt: skip
-        self._call(22, np.zeros(0, self.dtype), np.zeros(0, self.dtype), 1)
+        self._ooc_dir: str | None = None
+        self._ooc_env: dict[str, str] = {}
+        if out_of_core is not None:
+            self._ooc_start(out_of_core, max_gib)
+        z = np.zeros(0, self.dtype)
+        try:
+            self._call(11, z, z, 1)
+            self._alive = True
+            kb = self.iparm[14:17].astype(np.int64)
+            self.peak_bytes = float(max(kb[0], kb[1] + kb[2])) * 1024.0
+            what = f"PARDISO LU of n = {n} ({'complex' if self.complex else 'real'})"
+            try:
+                _check(self.peak_bytes, what, max_gib, _remedy(self.single))
+                self.iparm[59] = 0  # fits: in core
+            except _TooBig:
+                if self._ooc_dir is None:
+                    raise
+                self._ooc_check(what, max_gib)
+                self.iparm[59] = 2  # out of core
+            self._call(22, z, z, 1)
+        except BaseException:
+            self.free()
+            raise
+        self.out_of_core = bool(self.iparm[59] == 2)
         self.nnz = int(self.iparm[17])
         self.n_perturbed = int(self.iparm[13])
         self.L = _Count(self.nnz)
         self.U = _Count(0)
 
+    def _ooc_start(self, root: str | os.PathLike, max_gib: float | None) -> None:
+        """A private folder for the OOC files and MKL's settings (core budget 0.8 of the
+        allowed memory, files deleted by phase -1); ``iparm(60) = 1`` for the symbolic
+        phase, so that it reports the minimum OOC memory ``iparm(63)``."""
+        os.makedirs(root, exist_ok=True)
+        self._ooc_dir = tempfile.mkdtemp(prefix="mackopt-pardiso-", dir=root)
+        allowed, _ = _allowed(max_gib)
+        self._ooc_core = max(2**20, 0.8 * min(allowed, 2.0**50))
+        self._ooc_env = {
+            "MKL_PARDISO_OOC_PATH": self._ooc_dir + os.sep,
+            "MKL_PARDISO_OOC_MAX_CORE_SIZE": str(int(self._ooc_core / 2**20)),
+            "MKL_PARDISO_OOC_MAX_SWAP_SIZE": "0",
+            "MKL_PARDISO_OOC_KEEP_FILE": "1",
+        }
+        self.iparm[59] = 1
+
+    def _ooc_check(self, what: str, max_gib: float | None) -> None:
+        """The in-core estimate does not fit: check PARDISO's minimum OOC memory
+        (``iparm(63)``, KB, when reported: it is 0 for some matrices, and then a budget that
+        is too small surfaces as MKL's error -9 in the factorization) against the core
+        budget, and the disk against the in-core estimate."""
+        need = float(self.iparm[62]) * 1024.0
+        if need > self._ooc_core:
+            raise _TooBig(
+                f"{what} out of core: PARDISO's minimum OOC memory {need / _GIB:.2f} GiB is "
+                f"more than the core budget {self._ooc_core / _GIB:.2f} GiB (0.8 of the "
+                "allowed memory); use a coarser mesh or a machine with more memory (or raise "
+                "max_gib / MACKOPT_LU_MAX_GIB)"
+            )
+        free = shutil.disk_usage(self._ooc_dir).free
+        if self.peak_bytes > free:
+            raise FlowError(
+                f"{what} out of core: the factor files need up to "
+                f"{self.peak_bytes / _GIB:.1f} GiB, {free / _GIB:.1f} GiB free on the disk of "
+                f"{self._ooc_dir}; choose another out_of_core folder (MACKOPT_LU_OOC_DIR)"
+            )
+
+    @contextlib.contextmanager
+    def _env(self):
+        """MKL reads its OOC settings from the environment at each call: set them for the
+        call only, restore the previous values after."""
+        old = {k: os.environ.get(k) for k in self._ooc_env}
+        os.environ.update(self._ooc_env)
+        try:
+            yield
+        finally:
+            for k, v in old.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+
     def _call(self, phase: int, b: np.ndarray, x: np.ndarray, nrhs: int) -> None:
+        if self._ooc_env:
+            with self._env():
+                self._pardiso(phase, b, x, nrhs)
+        else:
+            self._pardiso(phase, b, x, nrhs)
+
+    def _pardiso(self, phase: int, b: np.ndarray, x: np.ndarray, nrhs: int) -> None:
         err = ctypes.c_int32(0)
         i32 = ctypes.c_int32
         p = ctypes.POINTER(i32)
@@ -234,6 +320,10 @@ class PardisoLU:
             if err.value == -4:
                 raise RuntimeError(f"PARDISO: {_PARDISO_ERRORS[-4]}")
             why = _PARDISO_ERRORS.get(err.value, "unknown")
+            if err.value == -9 and self._ooc_env:
+                why += (f"; core budget MKL_PARDISO_OOC_MAX_CORE_SIZE = "
+                        f"{self._ooc_env['MKL_PARDISO_OOC_MAX_CORE_SIZE']} MB: raise max_gib "
+                        "/ MACKOPT_LU_MAX_GIB")  # fmt: skip
             raise FlowError(f"PARDISO phase {phase} failed: error {err.value} ({why})")
 
     def solve(self, b, trans: str = "N") -> np.ndarray:
@@ -310,10 +400,14 @@ class PardisoLU:
         return X.reshape(shape)
 
     def free(self) -> None:
+        """Release the factor (and delete its out-of-core files)."""
         if self._alive:
             self._alive = False
             z = np.zeros(0, self.dtype)
             self._call(-1, z, z, 1)
+        if self._ooc_dir is not None:
+            shutil.rmtree(self._ooc_dir, ignore_errors=True)
+            self._ooc_dir = None
 
     def __del__(self) -> None:
         try:
@@ -328,9 +422,15 @@ class PardisoLU:
 PRECISIONS = ("auto", "double", "single")
 
 
+def _remedy(single: bool) -> str:
+    more = "a coarser mesh, a machine with more memory or an out-of-core factor (out_of_core="
+    more += "DIR or MACKOPT_LU_OOC_DIR, PARDISO)"
+    return f"use {more}" if single else f"use precision='single' (half the memory), {more}"
+
+
 def lu_factor(
     A, ordering: str = "NATURAL", solver: str | None = None, max_gib: float | None = None,
-    precision: str = "double",
+    precision: str = "double", out_of_core: str | os.PathLike | None = None,
 ):  # fmt: skip
     """Sparse LU of the square matrix A (real or complex) with ``solver`` (see the module
     docstring; None: ``MACKOPT_LU`` or ``"auto"``). The result has ``solve(b, trans)``.
@@ -341,8 +441,13 @@ def lu_factor(
     preconditioned by the factor) to a relative residual of 1e-12 in each solve, FlowError
     when that fails (measured: fine up to 155k unknowns, fails on 323k, complex, so it is
     opt-in); ``"auto"``: double when its estimate fits, else single.
+    ``out_of_core`` (PARDISO only; None: ``MACKOPT_LU_OOC_DIR`` if set): a folder where a
+    factor that does not fit the allowed memory is kept on disk (module docstring); with it,
+    ``"auto"`` precision stays double.
     Raises :class:`FlowError` when the estimated memory exceeds ``max_gib`` / the available
     memory (before factorizing), RuntimeError for a singular matrix."""
+    if out_of_core is None:
+        out_of_core = os.environ.get("MACKOPT_LU_OOC_DIR") or None
     if ordering not in ORDERINGS:
         raise FlowError(f"unknown ordering {ordering!r}; choose from {ORDERINGS}")
     if precision not in PRECISIONS:
@@ -353,12 +458,18 @@ def lu_factor(
     if solver == "auto":
         solver = "pardiso" if pardiso_available() else "splu"
     if solver == "pardiso":
-        if precision == "auto":
+        if precision == "auto" and out_of_core is None:
             try:
                 return PardisoLU(A, max_gib=max_gib)
             except _TooBig:
                 return PardisoLU(A, max_gib=max_gib, single=True)
-        return PardisoLU(A, max_gib=max_gib, single=precision == "single")
+        single = precision == "single"
+        return PardisoLU(A, max_gib=max_gib, single=single, out_of_core=out_of_core)
+    if out_of_core is not None:
+        raise FlowError(
+            f"out_of_core = {os.fspath(out_of_core)!r} needs the PARDISO back end "
+            "(pip install 'mackopt[pardiso]'; unset MACKOPT_LU_OOC_DIR for SuperLU)"
+        )
     entries, peak = splu_estimate(A)
     _check(
         peak, f"SuperLU ({ordering}) of n = {A.shape[0]}, ~{entries:.2e} factor entries (band)",

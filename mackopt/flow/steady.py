@@ -22,16 +22,21 @@ __all__ = ["NewtonConfig", "NewtonStep", "BaseFlow", "solve_base_flow", "lu_fact
 
 def lu_factor(
     A, ordering: str = "NATURAL", solver: str | None = None, max_gib: float | None = None,
-    precision: str = "double",
+    precision: str = "double", out_of_core: str | None = None,
 ):  # fmt: skip
     """Sparse LU of A with a memory check first: MKL PARDISO when the optional ``pypardiso``
     is installed (``solver="auto"``, the default, or ``MACKOPT_LU``), else
     ``scipy.sparse.linalg.splu`` with the column ordering ``ordering`` (NATURAL: grid points
     along y fastest, a banded matrix of half-bandwidth about 8 ny, measured fastest and
     sparsest of SuperLU's orderings on this Jacobian). ``precision``: PARDISO's factor in
-    double (default), single (with refinement) or ``"auto"`` (double when it fits). See
-    :mod:`mackopt.flow.linsolve` and ``docs/flow-ns.md``."""
-    return _lu_factor(A, ordering, solver=solver, max_gib=max_gib, precision=precision)
+    double (default), single (with refinement) or ``"auto"`` (double when it fits);
+    ``out_of_core`` (or ``MACKOPT_LU_OOC_DIR``): folder for a PARDISO factor kept on disk
+    when it does not fit in memory. See :mod:`mackopt.flow.linsolve` and
+    ``docs/flow-ns.md``."""
+    return _lu_factor(
+        A, ordering, solver=solver, max_gib=max_gib, precision=precision,
+        out_of_core=out_of_core,
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
