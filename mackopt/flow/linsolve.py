@@ -30,7 +30,6 @@ files (docs/flow-ns.md, "Out of core").
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import os
 import shutil
@@ -40,6 +39,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
+from .._env import environ
 from .gas import FlowError
 
 __all__ = [
@@ -282,24 +282,9 @@ class PardisoLU:
                 f"{self._ooc_dir}; choose another out_of_core folder (MACKOPT_LU_OOC_DIR)"
             )
 
-    @contextlib.contextmanager
-    def _env(self):
-        """MKL reads its OOC settings from the environment at each call: set them for the
-        call only, restore the previous values after."""
-        old = {k: os.environ.get(k) for k in self._ooc_env}
-        os.environ.update(self._ooc_env)
-        try:
-            yield
-        finally:
-            for k, v in old.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
-
     def _call(self, phase: int, b: np.ndarray, x: np.ndarray, nrhs: int) -> None:
-        if self._ooc_env:
-            with self._env():
+        if self._ooc_env:  # MKL reads its OOC settings from the environment at each call
+            with environ(self._ooc_env):
                 self._pardiso(phase, b, x, nrhs)
         else:
             self._pardiso(phase, b, x, nrhs)

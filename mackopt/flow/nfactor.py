@@ -31,6 +31,7 @@ import numpy as np
 
 from mackopt._plot import subplots
 
+from .._env import environ
 from .baseflow import BaseFlowConfig, SimilarityBaseFlow
 from .gas import PAPER_DELTA0, FlowError, FreeStream, Scales, paper_freestream
 from .lst import STOKES, LSTConfig, LSTSolver, Mode, viscosity_convention
@@ -645,22 +646,13 @@ def growth_map(
     if config.workers == 1:
         run_all(map)
     else:
-        saved = {v: os.environ.get(v) for v in _THREAD_VARS}
-        for v in _THREAD_VARS:
-            os.environ[v] = "1"
-        try:
+        with environ(dict.fromkeys(_THREAD_VARS, "1")):
             methods = mp.get_all_start_methods()
             ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
             with ProcessPoolExecutor(
                 config.workers, mp_context=ctx, initializer=_worker_init, initargs=(base_flow,)
             ) as pool:
                 run_all(lambda fn, it: pool.map(fn, it, chunksize=1))
-        finally:
-            for v, val in saved.items():
-                if val is None:
-                    os.environ.pop(v, None)
-                else:
-                    os.environ[v] = val
     t_map = time.perf_counter() - t1
     meta = {
         "case": case.name,

@@ -50,6 +50,7 @@ import control
 import numpy as np
 
 from .._dask import dask_client, task_tag
+from .._env import environ
 from . import _worker
 from .plant import ss_matrices
 from .requirements import SynthesisProblem
@@ -437,17 +438,8 @@ def _child_thread_env() -> Iterator[None]:
     load with one thread each; this process's libraries are already loaded and are not
     affected. The previous values are restored afterwards.
     """
-    saved = {v: os.environ.get(v) for v in _worker.THREAD_ENV}
-    for v in _worker.THREAD_ENV:
-        os.environ[v] = "1"
-    try:
+    with environ(dict.fromkeys(_worker.THREAD_ENV, "1")):
         yield
-    finally:
-        for v, old in saved.items():
-            if old is None:
-                os.environ.pop(v, None)
-            else:
-                os.environ[v] = old
 
 
 def _run_inprocess(
