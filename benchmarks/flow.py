@@ -10,6 +10,8 @@ and B_u to the paper's sensors; with the 200-frequency sweep's time extrapolated
 ~10^4 steps); ``lu-ooc`` (PARDISO only: the complex LU of ``lu-complex`` kept out of core,
 its files in a folder under ``--ooc-dir``, with the memory limited to ``--ooc-gib``; the
 printed ratios are against the in-core ``lu-complex`` of the same run when it ran).
+``--matching on|off`` forces PARDISO's weighted matching in the ``lu-*`` tasks (default
+``auto``: off, with the probe of :class:`mackopt.flow.linsolve.PardisoLU`).
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python benchmarks/flow.py \
         [--profiles coarse,default] [--max-gib 8] [--tasks frequency,impulse] [--base DIR]
@@ -57,7 +59,7 @@ def _base_state(op, profile: str, ordering: str, base: str):
 
 
 def _child(task: str, profile: str, ordering: str, steps: int = 200, base: str = "",
-           ooc: tuple[str, float] = ("", 0.0)) -> dict:  # fmt: skip
+           ooc: tuple[str, float] = ("", 0.0), matching: str = "auto") -> dict:  # fmt: skip
     import resource
 
     import numpy as np
@@ -133,10 +135,14 @@ def _child(task: str, profile: str, ordering: str, steps: int = 200, base: str =
         J = op.jacobian(z)
         A = J if task == "lu-real" else (1j * 0.237 * sp.identity(op.n) - J)
         kw = {"out_of_core": ooc[0], "max_gib": ooc[1]} if task == "lu-ooc" else {}
+        if matching != "auto":
+            kw["matching"] = matching == "on"
         t = time.perf_counter()
         lu = lu_factor(A.tocsc(), ordering, **kw)
         out["t_lu"] = time.perf_counter() - t
         out["lu_nnz"] = int(lu.L.nnz + lu.U.nnz)
+        out["matching"] = getattr(lu, "matching", None)
+        out["fallback"] = getattr(lu, "fallback", None)
         if task == "lu-ooc":
             folder = Path(lu._ooc_dir)
             out.update(out_of_core=lu.out_of_core, max_gib=ooc[1],
@@ -162,11 +168,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--base", default="", metavar="DIR", help="read DIR/base.npz (no Newton)")
     ap.add_argument("--ooc-dir", default=tempfile.gettempdir(), help="lu-ooc: file folder")
     ap.add_argument("--ooc-gib", type=float, default=3.0, help="lu-ooc: memory limit [GiB]")
+    ap.add_argument(
+        "--matching", choices=("auto", "on", "off"), default="auto",
+        help="PARDISO weighted matching of the lu-* tasks (auto: off, then the probe)",
+    )  # fmt: skip
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
         ooc = (a.ooc_dir, a.ooc_gib)
-        print(json.dumps(_child(*a.child, steps=a.steps, base=a.base, ooc=ooc)))
+        res = _child(*a.child, steps=a.steps, base=a.base, ooc=ooc, matching=a.matching)
+        print(json.dumps(res))
         return 0
     from mackopt.flow.linsolve import pardiso_available
     from mackopt.flow.mesh import mesh_profile
@@ -201,6 +212,7 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 cmd = [sys.executable, __file__, "--steps", str(a.steps), "--base", a.base,
                        "--ooc-dir", a.ooc_dir, "--ooc-gib", str(a.ooc_gib),
+                       "--matching", a.matching,
                        "--child", task, prof, order]  # fmt: skip
                 try:
                     p = subprocess.run(cmd, capture_output=True, text=True, timeout=a.timeout)

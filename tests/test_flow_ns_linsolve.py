@@ -195,3 +195,24 @@ def test_out_of_core_needs_pardiso(jac, tmp_path, monkeypatch):
     monkeypatch.setenv("MACKOPT_LU_OOC_DIR", str(tmp_path))
     with pytest.raises(FlowError, match="needs the PARDISO back end"):
         lu_factor(jac, solver="splu")
+
+
+@needs_pardiso
+def test_matching_is_off_by_default_and_the_probe_falls_back_to_it(jac, monkeypatch):
+    A = _matrices(jac)["complex"]
+    b = np.random.default_rng(9).standard_normal(A.shape[0]) + 0j
+    x_ref = spl.splu(A, permc_spec="NATURAL").solve(b)
+    lu = lu_factor(A, solver="pardiso")
+    assert not lu.matching and lu.iparm[12] == 0 and lu.fallback is None
+    assert linsolve.PardisoLU(A, matching=True).iparm[12] == 1
+    calls = []
+
+    def failing_probe(self):  # as if the factor without matching had gone wrong
+        calls.append(self.matching)
+        return False
+
+    monkeypatch.setattr(linsolve.PardisoLU, "_probe", failing_probe)
+    lu = lu_factor(A, solver="pardiso")
+    assert calls == [False] and lu.matching and lu.iparm[12] == 1
+    assert "weighted matching" in lu.fallback
+    assert np.linalg.norm(lu.solve(b) - x_ref) <= 1e-10 * np.linalg.norm(x_ref)

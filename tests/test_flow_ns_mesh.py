@@ -10,7 +10,7 @@ from mackopt.flow.gas import FlowError
 from mackopt.flow.mesh import PROFILES, Mesh, MeshConfig, geometric_ratio, mesh_profile
 
 
-@pytest.mark.parametrize("name", ["coarse", "default", "paper"])
+@pytest.mark.parametrize("name", ["coarse", "default", "fine", "paper"])
 def test_profiles_extent_and_cells(name):
     cfg = mesh_profile(name)
     m = Mesh.build(cfg)
@@ -48,6 +48,18 @@ def test_default_profile_resolves_the_second_mode():
     assert 4 * (m.shape[0] - 1) * (m.shape[1] - 2) == 396_032  # unknowns
 
 
+def test_fine_profile_is_default_in_x_with_dy_0_1():
+    """The y-refined profile of the convergence study (docs/flow-ns.md, session 15)."""
+    cfg, d = PROFILES["fine"], PROFILES["default"]
+    assert (cfg.nx, cfg.nx_sponge, cfg.ny) == (800, 32, 210)
+    m, md = Mesh.build(cfg), Mesh.build(d)
+    assert np.array_equal(m.x, md.x)
+    dy = np.diff(m.y)
+    inner = (m.y[:-1] >= 1.2) & (m.y[1:] <= 16.0)
+    assert np.allclose(dy[inner], 0.1) and dy[0] == pytest.approx(0.03)
+    assert 4 * (m.shape[0] - 1) * (m.shape[1] - 2) == 695_552  # unknowns
+
+
 def test_paper_profile_is_3200_by_220():
     cfg = PROFILES["paper"]
     assert (cfg.nx, cfg.ny, cfg.nx_sponge) == (3200, 220, 64)
@@ -81,7 +93,7 @@ def test_sponge_cells_must_fit():
     with pytest.raises(FlowError, match="do not fit"):
         Mesh.build(MeshConfig("x", nx=20, nx_sponge=10, ny=40, dy_wall=0.05))
     with pytest.raises(FlowError, match="unknown mesh profile"):
-        mesh_profile("fine")
+        mesh_profile("huge")
 
 
 def test_capped_y_mesh():
@@ -108,7 +120,7 @@ def test_capped_y_mesh_must_fit():
         MeshConfig("c", nx=100, nx_sponge=5, ny=120, dy_wall=0.03, dy_max=0.01)
 
 
-@pytest.mark.parametrize("name", ["default", "paper"])
+@pytest.mark.parametrize("name", ["default", "fine", "paper"])
 def test_outlet_sponge_cells_grow_slowly(name):
     """The profiles that resolve the second mode stretch the outlet sponge by at most 2.5 %
     per cell and keep >= 6 cells per second-mode wavelength (2 pi/0.262 = 24 delta0*) at

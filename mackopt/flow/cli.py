@@ -406,7 +406,7 @@ def add_flow(sub: Any) -> None:
                    choices=("base", "responses", "resolvent", "evaluate", "impulse", "pse"),
                    help="what to compute")  # fmt: skip
     p.add_argument("--case", choices=("paper",), default="paper", help="flow case")
-    p.add_argument("--profile", choices=("coarse", "default", "paper"), default="coarse",
+    p.add_argument("--profile", choices=("coarse", "default", "fine", "paper"), default="coarse",
                    help="mesh profile (default coarse)")  # fmt: skip
     om = p.add_mutually_exclusive_group()
     om.add_argument("--omegas", type=_omega_list, metavar="F1,F2,...",

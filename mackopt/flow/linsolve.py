@@ -4,9 +4,13 @@ check before the factorization.
 * ``"pardiso"``: Intel MKL PARDISO (optional, ``pip install mackopt[pardiso]``: the
   ``pypardiso`` wheel, whose ``mkl_rt`` library is called here directly through ctypes, so
   that complex matrices are factored natively, ``mtype = 13``; real ones ``mtype = 11``).
-  METIS nested-dissection ordering, static pivoting with weighted matching and scaling, two
-  steps of iterative refinement (MKL's defaults for unsymmetric matrices), then our own
-  refinement with double-precision residuals to 1e-12 (:meth:`PardisoLU.solve`). The
+  METIS nested-dissection ordering, static pivoting with scaling, two steps of iterative
+  refinement (MKL's defaults for unsymmetric matrices), then our own refinement with
+  double-precision residuals to 1e-12 (:meth:`PardisoLU.solve`). Unlike MKL's default, no
+  weighted matching (``iparm(13) = 0``): on the flow Jacobians it costs 3-7x the factor
+  time and 10-20 % more fill, and on one mesh it gave a useless factor; a probe solve after
+  the factorization refactors with matching when the factor without it fails
+  (``docs/flow-ns.md``, "Sparse LU back ends"). The
   symbolic phase reports the memory of the numerical factorization, which is checked before
   it runs.
 * ``"splu"``: ``scipy.sparse.linalg.splu`` (SuperLU, always available) with the column
@@ -170,13 +174,18 @@ class PardisoLU:
     ``solve(b, trans)`` like SuperLU's (``"N"``, ``"T"``, ``"H"``; b of shape (n,) or (n, k)).
     ``nnz``: entries of the factors; ``peak_bytes``: PARDISO's own memory report (KB
     fields iparm(15)-(17)) of the symbolic phase. The factor memory is released when the
-    object is garbage-collected (or by :meth:`free`)."""
+    object is garbage-collected (or by :meth:`free`).
+
+    ``matching``: PARDISO's weighted matching (``iparm(13)``); None (default): without it,
+    then one probe solve of a random right-hand side, and a second factorization with it
+    when the probe's refined residual stays above 1e-8 (``fallback`` says so)."""
 
     _PIVOT_EXP = {False: 13, True: 13}  # MKL's default for unsymmetric matrices
 
     def __init__(self, A, max_gib: float | None = None, single: bool = False,
                  rtol: float = 1e-12, max_refine: int = 30,
-                 out_of_core: str | os.PathLike | None = None) -> None:  # fmt: skip
+                 out_of_core: str | os.PathLike | None = None,
+                 matching: bool | None = None) -> None:  # fmt: skip
         f = _mkl()
         if f is None:
             raise FlowError("PARDISO is not available (pip install pypardiso)")
@@ -204,51 +213,80 @@ class PardisoLU:
         self._n = n
         self._f = f
         self.mtype = 13 if self.complex else 11
-        self.pt = np.zeros(64, dtype=np.int64)
-        self.iparm = np.zeros(64, dtype=np.int32)
-        self.iparm[0] = 1  # own settings, MKL's unsymmetric defaults spelled out:
-        self.iparm[1] = 2  # METIS nested dissection
-        self.iparm[7] = 2  # at most 2 iterative-refinement steps
-        self.iparm[9] = self._PIVOT_EXP[self.single]  # pivot perturbation 10^-iparm(10)
-        self.iparm[10] = 1  # scaling
-        self.iparm[12] = 1  # weighted matching
-        self.iparm[17] = -1  # report factor nnz
-        self.iparm[34] = 0  # one-based ia, ja
-        self.iparm[27] = 1 if self.single else 0  # single-precision factor
         self._alive = False
         self._ooc_dir: str | None = None
         self._ooc_env: dict[str, str] = {}
-        if out_of_core is not None:
-            self._ooc_start(out_of_core, max_gib)
-        z = np.zeros(0, self.dtype)
+        self.fallback: str | None = None
         try:
-            self._call(11, z, z, 1)
-            self._alive = True
-            kb = self.iparm[14:17].astype(np.int64)
-            self.peak_bytes = float(max(kb[0], kb[1] + kb[2])) * 1024.0
-            what = f"PARDISO LU of n = {n} ({'complex' if self.complex else 'real'})"
-            try:
-                _check(self.peak_bytes, what, max_gib, _remedy(self.single))
-                self.iparm[59] = 0  # fits: in core
-            except _TooBig:
-                if self._ooc_dir is None:
-                    raise
-                self._ooc_check(what, max_gib)
-                self.iparm[59] = 2  # out of core
-            self._call(22, z, z, 1)
+            if out_of_core is not None:
+                self._ooc_start(out_of_core, max_gib)
+            self._factor(max_gib, bool(matching))
+            if matching is None and not self._probe():
+                self.fallback = "weighted matching (the factor without it failed the probe)"
+                self._release()
+                self._factor(max_gib, True)
         except BaseException:
             self.free()
             raise
-        self.out_of_core = bool(self.iparm[59] == 2)
         self.nnz = int(self.iparm[17])
         self.n_perturbed = int(self.iparm[13])
         self.L = _Count(self.nnz)
         self.U = _Count(0)
 
+    def _factor(self, max_gib: float | None, matching: bool) -> None:
+        """Symbolic phase, memory check (in core, else out of core when a folder is set),
+        numerical factorization."""
+        self.pt = np.zeros(64, dtype=np.int64)
+        self.iparm = np.zeros(64, dtype=np.int32)
+        self.iparm[0] = 1  # own settings; MKL's unsymmetric defaults except iparm(13):
+        self.iparm[1] = 2  # METIS nested dissection
+        self.iparm[7] = 2  # at most 2 iterative-refinement steps
+        self.iparm[9] = self._PIVOT_EXP[self.single]  # pivot perturbation 10^-iparm(10)
+        self.iparm[10] = 1  # scaling
+        self.iparm[12] = int(matching)  # weighted matching: off by default (docs/flow-ns.md)
+        self.iparm[17] = -1  # report factor nnz
+        self.iparm[34] = 0  # one-based ia, ja
+        self.iparm[27] = 1 if self.single else 0  # single-precision factor
+        if self._ooc_env:
+            self.iparm[59] = 1  # the symbolic phase then reports the minimum OOC memory
+        self.matching = bool(matching)
+        z = np.zeros(0, self.dtype)
+        self._call(11, z, z, 1)
+        self._alive = True
+        kb = self.iparm[14:17].astype(np.int64)
+        self.peak_bytes = float(max(kb[0], kb[1] + kb[2])) * 1024.0
+        what = f"PARDISO LU of n = {self._n} ({'complex' if self.complex else 'real'})"
+        try:
+            _check(self.peak_bytes, what, max_gib, _remedy(self.single))
+            self.iparm[59] = 0  # fits: in core
+        except _TooBig:
+            if self._ooc_dir is None:
+                raise
+            self._ooc_check(what, max_gib)
+            self.iparm[59] = 2  # out of core
+        self._call(22, z, z, 1)
+        self.out_of_core = bool(self.iparm[59] == 2)
+
+    def _probe(self) -> bool:
+        """One solve of a random right-hand side with refinement: True when it reaches
+        1e-8 (a factor whose pivots went wrong leaves residuals of 1e7-1e10: measured on
+        the 1200 x 120 mesh's Jacobian with weighted matching)."""
+        b = np.random.default_rng(0).standard_normal(self._n)
+        try:
+            self.solve(b.astype(complex) if self.complex else b)
+        except FlowError:
+            return False
+        return True
+
+    def _release(self) -> None:
+        if self._alive:
+            self._alive = False
+            z = np.zeros(0, self.dtype)
+            self._call(-1, z, z, 1)
+
     def _ooc_start(self, root: str | os.PathLike, max_gib: float | None) -> None:
         """A private folder for the OOC files and MKL's settings (core budget 0.8 of the
-        allowed memory, files deleted by phase -1); ``iparm(60) = 1`` for the symbolic
-        phase, so that it reports the minimum OOC memory ``iparm(63)``."""
+        allowed memory, files deleted by phase -1)."""
         os.makedirs(root, exist_ok=True)
         self._ooc_dir = tempfile.mkdtemp(prefix="mackopt-pardiso-", dir=root)
         allowed, _ = _allowed(max_gib)
@@ -259,7 +297,6 @@ class PardisoLU:
             "MKL_PARDISO_OOC_MAX_SWAP_SIZE": "0",
             "MKL_PARDISO_OOC_KEEP_FILE": "1",
         }
-        self.iparm[59] = 1
 
     def _ooc_check(self, what: str, max_gib: float | None) -> None:
         """The in-core estimate does not fit: check PARDISO's minimum OOC memory
@@ -386,10 +423,7 @@ class PardisoLU:
 
     def free(self) -> None:
         """Release the factor (and delete its out-of-core files)."""
-        if self._alive:
-            self._alive = False
-            z = np.zeros(0, self.dtype)
-            self._call(-1, z, z, 1)
+        self._release()
         if self._ooc_dir is not None:
             shutil.rmtree(self._ooc_dir, ignore_errors=True)
             self._ooc_dir = None
@@ -416,6 +450,7 @@ def _remedy(single: bool) -> str:
 def lu_factor(
     A, ordering: str = "NATURAL", solver: str | None = None, max_gib: float | None = None,
     precision: str = "double", out_of_core: str | os.PathLike | None = None,
+    matching: bool | None = None,
 ):  # fmt: skip
     """Sparse LU of the square matrix A (real or complex) with ``solver`` (see the module
     docstring; None: ``MACKOPT_LU`` or ``"auto"``). The result has ``solve(b, trans)``.
@@ -428,7 +463,7 @@ def lu_factor(
     opt-in); ``"auto"``: double when its estimate fits, else single.
     ``out_of_core`` (PARDISO only; None: ``MACKOPT_LU_OOC_DIR`` if set): a folder where a
     factor that does not fit the allowed memory is kept on disk (module docstring); with it,
-    ``"auto"`` precision stays double.
+    ``"auto"`` precision stays double. ``matching`` (PARDISO only): see :class:`PardisoLU`.
     Raises :class:`FlowError` when the estimated memory exceeds ``max_gib`` / the available
     memory (before factorizing), RuntimeError for a singular matrix."""
     if out_of_core is None:
@@ -445,11 +480,13 @@ def lu_factor(
     if solver == "pardiso":
         if precision == "auto" and out_of_core is None:
             try:
-                return PardisoLU(A, max_gib=max_gib)
+                return PardisoLU(A, max_gib=max_gib, matching=matching)
             except _TooBig:
-                return PardisoLU(A, max_gib=max_gib, single=True)
+                return PardisoLU(A, max_gib=max_gib, single=True, matching=matching)
         single = precision == "single"
-        return PardisoLU(A, max_gib=max_gib, single=single, out_of_core=out_of_core)
+        return PardisoLU(
+            A, max_gib=max_gib, single=single, out_of_core=out_of_core, matching=matching
+        )
     if out_of_core is not None:
         raise FlowError(
             f"out_of_core = {os.fspath(out_of_core)!r} needs the PARDISO back end "

@@ -158,6 +158,14 @@ PROFILES: dict[str, MeshConfig] = {
     "default": MeshConfig(
         "default", nx=800, nx_sponge=32, ny=120, dy_wall=0.03, dy_max=0.25, y_inner=16.0
     ),
+    # default's x with dy = 0.1 for 1.1 <= y <= 16 (210 cells; session 15): N and local rates
+    # as default's to 3.6 %, and the response amplitude, which default has ~40 % low at the
+    # domain end, within ~6 % of its y limit (docs/flow-ns.md, "Convergence and cost");
+    # 695 552 unknowns, complex LU 8.6e8 entries: ~18 GiB in core, fits 16 GiB out of core
+    # (MACKOPT_LU_OOC_DIR), 17.5 min for Newton and one frequency on 2 cores
+    "fine": MeshConfig(
+        "fine", nx=800, nx_sponge=32, ny=210, dy_wall=0.03, dy_max=0.1, y_inner=16.0
+    ),
     # the paper's 3200 x 220 cells of the useful domain; 64 sponge cells (2.5 % per cell,
     # the same rule as default); y capped like default at half its width (the paper gives
     # only the cell counts; a geometric y mesh would have dy = 0.31 at y = 10, coarser than
@@ -169,7 +177,7 @@ PROFILES: dict[str, MeshConfig] = {
 
 
 def mesh_profile(name: str) -> MeshConfig:
-    """The named resolution profile (``coarse``, ``default``, ``paper``)."""
+    """The named resolution profile (``coarse``, ``default``, ``fine``, ``paper``)."""
     try:
         return PROFILES[name]
     except KeyError:
