@@ -657,7 +657,8 @@ def stage_pse(op, z, out: Path, args) -> dict:
     x = op.mesh.x
     res: dict = {"F": args.F, "start": args.pse_start}
     runs = {}
-    for every in sorted({args.pse_every, 2}):
+
+    def run(every: int):
         t0 = time.perf_counter()
         r = ns_pse(op, Q, args.F, (args.pse_start, 1900.0), every=every, config=PSEConfig())
         runs[every] = r
@@ -667,12 +668,27 @@ def stage_pse(op, z, out: Path, args) -> dict:
             f"PSE from x = {args.pse_start:g}, dx = {np.diff(r.x)[0]:.2f}: "
             f"{time.perf_counter() - t0:.1f} s, <= {r.iterations.max()} iterations per step"
         )
+
+    run(args.pse_every)
+    finer = None  # the step check of the march: the finest stable step below pse_every
+    for k in range(2, args.pse_every):
+        try:
+            run(k)
+        except FlowError as e:
+            if "below 1/alpha_r" not in str(e):
+                raise
+            log(f"PSE every {k} columns refused: {e}")
+            continue
+        finer = k
+        break
     ref = runs[args.pse_every]
     r_pse = ref.growth_rate()
     llst = llst_growth_rate(args.F, ref.x, N=80).sigma
-    curves = {"PSE": r_pse, "PSE (every 2nd column)": np.interp(ref.x, runs[2].x,
-                                                                runs[2].growth_rate()),
-              "LLST (similarity)": llst}  # fmt: skip
+    curves = {"PSE": r_pse, "LLST (similarity)": llst}
+    label = None
+    if finer is not None:
+        label = f"PSE (every {finer} columns)"
+        curves[label] = np.interp(ref.x, runs[finer].x, runs[finer].growth_rate())
     for name, fname in (("B_w", f"response_F{args.F:g}.npy"),
                         ("resolvent", f"resolvent_response_F{args.F:g}.npy")):  # fmt: skip
         path = out / fname
@@ -685,8 +701,9 @@ def stage_pse(op, z, out: Path, args) -> dict:
         for a, b in (tuple(args.x_range), (1300.0, 1900.0)):
             m = (ref.x >= a) & (ref.x <= b)
             d = {}
-            for rname, rr in (("pse", r_pse), ("llst", llst), ("pse_every2", curves[
-                    "PSE (every 2nd column)"])):  # fmt: skip
+            refs = [("pse", r_pse), ("llst", llst)]
+            refs += [("pse_finer_step", curves[label])] if label else []
+            for rname, rr in refs:
                 smax = float(np.max(rr[m]))
                 h = m & (rr >= 0.5 * smax)
                 d[rname] = {"max_abs_diff_over_max": float(np.max(np.abs(r_ns[m] - rr[m])) / smax),
@@ -695,9 +712,10 @@ def stage_pse(op, z, out: Path, args) -> dict:
                             "N_ref": float(np.trapezoid(rr[m], ref.x[m]))}  # fmt: skip
             d["N_ns"] = float(np.trapezoid(r_ns[m], ref.x[m]))
             res[f"{name}/{a:g}-{b:g}"] = d
+            fin = (f" ({label}: {d['pse_finer_step']['max_abs_diff_over_max']:.3f})"
+                   if label else "")  # fmt: skip
             log(f"pse: {name} over [{a:g}, {b:g}]: max |rate - PSE| "
-                f"{d['pse']['max_abs_diff_over_max']:.3f} of max (every 2nd column "
-                f"{d['pse_every2']['max_abs_diff_over_max']:.3f}), ratio "
+                f"{d['pse']['max_abs_diff_over_max']:.3f} of max{fin}, ratio "
                 f"{d['pse']['ratio_where_above_half_max'][0]:.3f}.."
                 f"{d['pse']['ratio_where_above_half_max'][1]:.3f} where PSE >= max/2; LLST: "
                 f"{d['llst']['max_abs_diff_over_max']:.3f}; N {d['N_ns']:.3f} vs PSE "
@@ -711,10 +729,11 @@ def stage_pse(op, z, out: Path, args) -> dict:
 def _plot_pse(x, curves: dict, path: Path, name: str, F: float) -> None:
     from mackopt.flow.pse import plot_growth_rates
 
-    style = {"PSE": ("k", "-"), "PSE (every 2nd column)": ("k", ":"),
-             "LLST (similarity)": ("C7", "--"), "NS B_w": ("C3", "-"),
+    style = {"PSE": ("k", "-"), "LLST (similarity)": ("C7", "--"), "NS B_w": ("C3", "-"),
              "NS resolvent": ("C0", "-.")}  # fmt: skip
-    series = [(x, v, k, {"color": style[k][0], "ls": style[k][1]}) for k, v in curves.items()]
+    finer = ("k", ":")  # the PSE with the finer step, "PSE (every k columns)"
+    series = [(x, v, k, {"color": style.get(k, finer)[0], "ls": style.get(k, finer)[1]})
+              for k, v in curves.items()]  # fmt: skip
     plot_growth_rates(series, path, f"wall-pressure growth rate, F = {F:g}, mesh {name}: "
                       "NS, PSE, LLST")  # fmt: skip
 
