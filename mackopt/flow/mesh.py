@@ -154,7 +154,8 @@ PROFILES: dict[str, MeshConfig] = {
     # dx = 2.39 (~10 points per F = 0.237 wavelength), dy = 0.25 over 2.8 <= y <= 16;
     # 32 sponge cells growing by 1.2 % per cell (16 cells, 11 %, reflected the second mode
     # into a grid-scale wave: finding 4); 396 032 unknowns, complex LU 4.4e8 entries,
-    # 9.3 GiB peak (Newton 5.9 GiB)
+    # 9.3 GiB peak (Newton 5.9 GiB) with PARDISO's weighted matching; without it (the
+    # default since session 15) 3.9e8 entries and 41 s instead of 119 s
     "default": MeshConfig(
         "default", nx=800, nx_sponge=32, ny=120, dy_wall=0.03, dy_max=0.25, y_inner=16.0
     ),
