@@ -22,7 +22,7 @@ __all__ = ["NewtonConfig", "NewtonStep", "BaseFlow", "solve_base_flow", "lu_fact
 
 def lu_factor(
     A, ordering: str = "NATURAL", solver: str | None = None, max_gib: float | None = None,
-    precision: str = "double", out_of_core: str | None = None,
+    precision: str = "double", out_of_core: str | None = None, matching: bool | None = None,
 ):  # fmt: skip
     """Sparse LU of A with a memory check first: MKL PARDISO when the optional ``pypardiso``
     is installed (``solver="auto"``, the default, or ``MACKOPT_LU``), else
@@ -31,11 +31,12 @@ def lu_factor(
     sparsest of SuperLU's orderings on this Jacobian). ``precision``: PARDISO's factor in
     double (default), single (with refinement) or ``"auto"`` (double when it fits);
     ``out_of_core`` (or ``MACKOPT_LU_OOC_DIR``): folder for a PARDISO factor kept on disk
-    when it does not fit in memory. See :mod:`mackopt.flow.linsolve` and
-    ``docs/flow-ns.md``."""
+    when it does not fit in memory; ``matching``: PARDISO's weighted matching (None: off,
+    then a probe solve, :class:`~mackopt.flow.linsolve.PardisoLU`). See
+    :mod:`mackopt.flow.linsolve` and ``docs/flow-ns.md``."""
     return _lu_factor(
         A, ordering, solver=solver, max_gib=max_gib, precision=precision,
-        out_of_core=out_of_core,
+        out_of_core=out_of_core, matching=matching,
     )  # fmt: skip
 
 
