@@ -216,3 +216,14 @@ def test_matching_is_off_by_default_and_the_probe_falls_back_to_it(jac, monkeypa
     assert calls == [False] and lu.matching and lu.iparm[12] == 1
     assert "weighted matching" in lu.fallback
     assert np.linalg.norm(lu.solve(b) - x_ref) <= 1e-10 * np.linalg.norm(x_ref)
+
+
+@needs_pardiso
+def test_steady_lu_factor_passes_the_pardiso_options_through(jac, tmp_path):
+    from mackopt.flow import steady
+
+    A = _matrices(jac)["complex"]
+    assert steady.lu_factor(A, solver="pardiso", matching=True).matching
+    assert not steady.lu_factor(A, solver="pardiso", matching=False).matching
+    lu = steady.lu_factor(A, solver="pardiso", out_of_core=tmp_path)
+    assert len(list(tmp_path.iterdir())) == 1 and not lu.out_of_core  # fits: in core
