@@ -3,6 +3,7 @@ check raises before a factorization that would not fit, SuperLU is the fallback.
 
 from __future__ import annotations
 
+import os
 import sys
 
 import numpy as np
@@ -161,7 +162,8 @@ def test_out_of_core_factor_solves_like_splu_and_removes_its_files(jac_ooc, kind
     B = rng.standard_normal((n, 2)) + (1j * rng.standard_normal((n, 2)) if kind == "complex" else 0)
     ref = spl.splu(A, permc_spec="NATURAL")
     incore = lu_factor(A, solver="pardiso", out_of_core=tmp_path)  # fits: stays in core
-    assert not incore.out_of_core and not any(tmp_path.iterdir().__next__().iterdir())
+    (empty,) = tmp_path.iterdir()  # its private folder, with no files in it
+    assert not incore.out_of_core and not list(empty.iterdir())
     limit = 0.8 * incore.peak_bytes / 2**30  # OOC; 0.3-0.5 of it is below MKL's need (-9)
     incore.free()
     assert not list(tmp_path.iterdir())
@@ -169,7 +171,7 @@ def test_out_of_core_factor_solves_like_splu_and_removes_its_files(jac_ooc, kind
     (folder,) = tmp_path.iterdir()
     files = sorted(p.name for p in folder.iterdir())
     assert lu.out_of_core and any(f.startswith("mkl_pardiso") for f in files), files
-    assert all(k not in __import__("os").environ for k in _OOC_ENV)  # set per call only
+    assert all(k not in os.environ for k in _OOC_ENV)  # set per call only
     for trans in ("N", "T", "H"):
         x_ref = ref.solve(B, trans=trans)
         assert np.linalg.norm(lu.solve(B, trans=trans) - x_ref) <= 1e-10 * np.linalg.norm(x_ref)
