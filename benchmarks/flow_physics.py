@@ -116,6 +116,7 @@ def mesh_key(cfg: MeshConfig, ns: NSConfig) -> dict:
         "nx": cfg.nx, "nx_sponge": cfg.nx_sponge, "ny": cfg.ny, "dy_wall": cfg.dy_wall,
         "dy_max": cfg.dy_max, "y_inner": cfg.y_inner,
         "dissipation": ns.dissipation, "sponge_strength": ns.sponge_strength,
+        "dissipation_of": ns.dissipation_of,
     }  # fmt: skip
 
 
@@ -123,7 +124,8 @@ def stage_base(op: NSOperator, out: Path, key: dict) -> tuple[np.ndarray, dict]:
     path = out / "base.npz"
     if path.exists():
         with np.load(path, allow_pickle=False) as d:
-            stored = {"dy_max": None, "y_inner": 16.0} | json.loads(str(d["key"]))
+            old = {"dy_max": None, "y_inner": 16.0, "dissipation_of": "state"}
+            stored = old | json.loads(str(d["key"]))
             if stored == key and d["z"].shape == (op.n,):
                 log(f"base flow read from {path}")
                 return np.array(d["z"]), json.loads((out / "base.json").read_text())
@@ -816,6 +818,9 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=None, help="output folder")
     p.add_argument("--stages", default="base,growth")
     p.add_argument("--dissipation", type=float, default=NSConfig().dissipation)
+    p.add_argument("--dissipation-of", choices=("state", "deviation"),
+                   default=NSConfig().dissipation_of,
+                   help="dissipation of q or of q - q_ref (NSConfig.dissipation_of)")  # fmt: skip
     p.add_argument("--F", type=float, default=0.237)
     p.add_argument("--x-range", type=float, nargs=2, default=(1200.0, 1730.0))
     p.add_argument("--windows", type=lambda s: [float(v) for v in s.split(",")],
@@ -839,12 +844,12 @@ def main(argv=None) -> int:
                    default=[0.1, 0.118, 0.14, 0.22, 0.237, 0.255])  # fmt: skip
     args = p.parse_args(argv)
     cfg = parse_mesh(args)
-    ns = NSConfig(dissipation=args.dissipation)
+    ns = NSConfig(dissipation=args.dissipation, dissipation_of=args.dissipation_of)
     out = args.out or Path("benchmarks/results") / f"flow_physics_{cfg.name}"
     out.mkdir(parents=True, exist_ok=True)
     stages = args.stages.split(",")
     log(f"mesh {cfg.name}: {cfg.nx}+{cfg.nx_sponge} x {cfg.ny}, dx = {cfg.dx:.3f}, "
-        f"dissipation {ns.dissipation}; stages {stages}; "
+        f"dissipation {ns.dissipation} of the {ns.dissipation_of}; stages {stages}; "
         f"load {os.getloadavg()[0]:.2f}")  # fmt: skip
     if "parallel" in stages:  # its own operator: no base flow needed
         summary = {"mesh": mesh_key(cfg, ns) | {"name": cfg.name}}

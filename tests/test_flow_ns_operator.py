@@ -134,6 +134,44 @@ def test_bad_config():
         NSConfig(wall_density="slip")
     with pytest.raises(FlowError):
         NSConfig(complex_step=1e-3)
+    with pytest.raises(FlowError, match="dissipation_of"):
+        NSConfig(dissipation_of="perturbation")
+
+
+def test_dissipation_of_the_deviation_keeps_the_jacobian_and_vanishes_on_the_reference():
+    """NSConfig(dissipation_of="deviation"), the default: D(q - q_ref) instead of D(q)
+    ("state"). D is linear, so the residuals differ by the constant D(q_ref) (computed here
+    from the 4th-difference formula itself), the Jacobians are identical, and the reference
+    state itself is not dissipated (with set_reference, the new reference)."""
+    mesh = Mesh.build(TINY)
+    op_s = NSOperator(mesh, config=NSConfig(dissipation=0.05, dissipation_of="state"))
+    op_d = NSOperator(mesh, config=NSConfig(dissipation=0.05))
+    assert op_d.config.dissipation_of == "deviation"
+    op_0 = NSOperator(mesh, config=NSConfig(dissipation=0.0))
+    rng = np.random.default_rng(3)
+    z = op_s.initial_guess() * (1 + 1e-2 * rng.standard_normal(op_s.n))
+    # D(q_ref) by hand: (eps/16)(1 + 1/M)(delta_xi^4 q / x_xi + delta_eta^4 q / y_eta)
+    Q = op_s.q_sim
+    c = np.array([1.0, -4.0, 6.0, -4.0, 1.0])
+    d4x = np.zeros_like(Q)
+    d4y = np.zeros_like(Q)
+    for k, ck in enumerate(c):
+        d4x[2:-2] += ck * Q[k : Q.shape[0] - 4 + k]
+        d4y[:, 2:-2] += ck * Q[:, k : Q.shape[1] - 4 + k]
+    eps = 0.05 * (1 + 1 / op_s.mach) / 16
+    d_ref = eps * (d4x / op_s.x_xi[:, None, None] + d4y / op_s.y_eta[None, :, None])
+    r_s, r_d, r_0 = (op.residual(z) for op in (op_s, op_d, op_0))
+    assert np.abs(d_ref).max() > 1e-6  # the similarity layer is dissipated by D(q)
+    assert np.allclose(r_d - r_s, op_s.reduce(d_ref), rtol=1e-10, atol=1e-15)
+    assert np.abs(r_s - r_0).max() > 1e-3 * np.abs(r_d - r_s).max()
+    assert np.abs(op_d.jacobian(z) - op_s.jacobian(z)).max() == 0.0
+    # the full reference state (its own wall row, not the eliminated one) is not dissipated
+    assert np.allclose(op_d.rhs_full(Q), op_0.rhs_full(Q), rtol=0, atol=1e-14)
+    Qp = op_d.parallel_state(150.0)
+    for op in (op_d, op_0):
+        op.set_reference(Qp)
+    assert np.allclose(op_d.rhs_full(Qp), op_0.rhs_full(Qp), rtol=0, atol=1e-14)
+    assert not np.allclose(op_d.rhs_full(Q), op_0.rhs_full(Q), rtol=0, atol=1e-8)
 
 
 def test_nested_dissection_is_a_permutation_with_separators_last():

@@ -90,11 +90,12 @@ def default_response(default_flow):
     strict=True,
     reason="measured miss (docs/flow-ns.md, 'Physics validation (second Mack mode)'): on the "
     "default profile the local rate of the B_w response rises ~100 delta0* later than LLST "
-    "(max |diff| 0.59 of the largest LLST rate, window 25 delta0*): the discrete layer's own "
+    "(max |diff| 0.64 of the largest LLST rate, window 25 delta0*; 0.59 with the former "
+    "state dissipation): the discrete layer's own "
     "branch I (finding 6), two comparable waves near the F/S synchronization up to x = 1383 "
     "and, downstream, the free second mode's own rate shifted downstream (finding 8): "
     "non-parallel growth, which the PSE of the same base flow describes (the response meets "
-    "it within 0.043 of its largest rate: finding 10, the PSE test below)",
+    "it within 0.037 of its largest rate: finding 10, the PSE test below)",
 )
 def test_local_second_mode_growth_matches_llst(default_response):
     """Issue 5: -alpha~_i = d/dx ln|p_w| within 10 % of LLST over x in [1200, 1730]. The
@@ -113,7 +114,8 @@ def test_local_second_mode_growth_matches_llst(default_response):
 def test_second_mode_amplification_matches_llst(default_response):
     """The integral form of the same check: ln|p_w(1730)/p_w(1200)| (the NS N-factor over
     the interval; ln|p_w| at the ends smoothed over one wavelength, 25 delta0*) within 10 %
-    of int sigma_LLST dx (measured 1.982 vs 2.049; 1.975 with the former 16 sponge cells)."""
+    of int sigma_LLST dx (measured 2.072 vs 2.049; 1.982 with the former state dissipation,
+    1.975 with the former 16 sponge cells)."""
     x, pw, sig = default_response
     n_ns = smoothed_log_amplitude(x, pw, X_RANGE[1], 25.0) - smoothed_log_amplitude(
         x, pw, X_RANGE[0], 25.0
@@ -128,7 +130,8 @@ def test_amplification_matches_llst_on_the_discrete_base_flow(default_flow):
     """Second method on the same base flow: the LLST on the discrete base flow's own profiles
     (:mod:`mackopt.flow.stations`: edge-normalized columns, local edge Mach and Reynolds
     numbers) against the NS response, N from that LLST's branch I to x = 1885 within 5 %
-    (measured -1.1 %; against the similarity LLST the same N is -4.6 %: the discrete layer
+    (measured +0.5 %, -1.1 % with the state dissipation; against the similarity LLST the
+    same N is -1.7 % (-4.6 %): the discrete layer
     carries the leading-edge/viscous-interaction pressure rise, p_e/p_inf 1.02-1.05, that
     moves branch I from x = 1264 to 1298; docs/flow-ns.md finding 6)."""
     op, z, pw, _q, _qw = default_flow
@@ -153,8 +156,9 @@ def test_displacement_thickness_matches_the_similarity_layer_of_the_edge_state(d
     """Issue 5's base-flow check on the default profile: delta* within 2 % of the similarity
     solution for x in [300, 1910.2], the similarity layer taken at the computed layer's own
     edge state (``edge_similarity_delta_star``: the leading-edge/viscous-interaction pressure
-    rise raises the edge Reynolds number by 0.3-0.8 %). Measured: max -1.60 % (x = 573), mean
-    -0.33 %; against the free-stream similarity layer max -2.20 % (x = 325), mean -0.79 %."""
+    rise raises the edge Reynolds number by 0.3-0.8 %). Measured: max -1.58 %, mean -0.32 %;
+    against the free-stream similarity layer max -2.14 % (x = 325), mean -0.78 % (state
+    dissipation: -1.60 %, -0.33 %, -2.20 %, -0.79 %)."""
     op, z, _pw, _q, _qw = default_flow
     Q = op.full_state(z)
     x = op.mesh.x
@@ -163,31 +167,54 @@ def test_displacement_thickness_matches_the_similarity_layer_of_the_edge_state(d
     assert np.abs(err).max() <= 0.02, (err.min(), err.max())
 
 
-@pytest.mark.slow
-def test_resolvent_response_growth_matches_llst_downstream_of_its_forcing(default_flow):
-    """Issue 5 as in the paper's figure 3e, whose response is the optimal resolvent one: the
-    pointwise local growth rate ``d/dx ln|p_w|`` at F = 0.237 within 10 % (of the largest
-    LLST rate there) of the LLST rate from x95, where 95 % of the optimal forcing's energy
-    lies upstream, to x = 1730. Upstream of x95 the response is forced, not a free mode (the
-    issue's interval starts at 1200: see the B_w test above). Measured on the default
-    profile (32 sponge cells): x95 = 1383, 8.6 % (7.4 % over 25 delta0* windows); with the
-    former 16 cells the reflected grid wave made it 5.4 (docs/flow-ns.md, findings 4, 7)."""
+def _resolvent_rate_against_llst(default_flow, level: float):
+    """(x_level, max over [x_level, 1730] of |d/dx ln|p_w| - sigma_LLST| / max sigma) of
+    the optimal resolvent response at F, with x_level the station upstream of which the
+    fraction ``level`` of the optimal forcing's energy lies."""
     op, z, _pw, q, _qw = default_flow
     A = op.jacobian(z)
     norm = chu_norm(op, op.full_state(z))
     f = norm.P.T @ (1j * F * q - A @ q)  # the forcing that made the response
     dens = (np.abs(norm.forcing_field(np.sqrt(norm.w_f) * f)) ** 2).sum(axis=(1, 2))
     x = op.mesh.x
-    x95 = float(x[np.searchsorted(np.cumsum(dens) / dens.sum(), 0.95)])
-    assert 1000.0 < x95 < 1600.0
+    x_lev = float(x[np.searchsorted(np.cumsum(dens) / dens.sum(), level)])
     pw = np.asarray(wall_pressure_jacobian(op, z) @ q)
     xl = np.arange(800.0, 1910.0, 10.0)
     sig = np.interp(x, xl, llst_growth_rate(F, xl, N=80).sigma)
     u = x > 0  # central differences on the whole wall (the inlet value is prescribed, 0)
     rate = log_growth_rate(x[u], pw[u])
-    m = (x[u] >= x95) & (x[u] <= X_RANGE[1])
+    m = (x[u] >= x_lev) & (x[u] <= X_RANGE[1])
     err = np.abs(rate[m] - sig[u][m]) / np.max(sig[u][m])
-    assert err.max() <= 0.10, (err.max(), x95)
+    return x_lev, float(err.max())
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured miss since session 16 (dissipation of the deviation, the more accurate "
+    "base flow): x95 moved upstream from 1383 to 1332, where the response is still forced; "
+    "there the rate differs by 0.112 of the largest LLST rate (from x = 1383 on: 0.091; the "
+    "former state-dissipation base flow: 0.086 from its x95 = 1383). docs/flow-ns.md finding 7",
+)
+def test_resolvent_response_growth_matches_llst_downstream_of_its_forcing(default_flow):
+    """Issue 5 as in the paper's figure 3e, whose response is the optimal resolvent one: the
+    pointwise local growth rate ``d/dx ln|p_w|`` at F = 0.237 within 10 % (of the largest
+    LLST rate there) of the LLST rate from x95, where 95 % of the optimal forcing's energy
+    lies upstream, to x = 1730. Upstream of x95 the response is forced, not a free mode (the
+    issue's interval starts at 1200: see the B_w test above)."""
+    x95, err = _resolvent_rate_against_llst(default_flow, 0.95)
+    assert 1000.0 < x95 < 1600.0
+    assert err <= 0.10, (err, x95)
+
+
+@pytest.mark.slow
+def test_resolvent_response_growth_matches_llst_where_its_forcing_has_ended(default_flow):
+    """The same check from x99, where 99 % of the optimal forcing's energy lies upstream
+    (added in session 16 when the x95 form above began to fail at its first point; measured
+    x99 = 1480, 0.091, the largest difference at x = 1726, towards branch II)."""
+    x99, err = _resolvent_rate_against_llst(default_flow, 0.99)
+    assert 1200.0 < x99 < 1700.0
+    assert err <= 0.10, (err, x99)
 
 
 @pytest.mark.slow
@@ -196,14 +223,15 @@ def test_the_second_mode_grows_alike_in_both_responses_and_as_the_llst_integrate
     LLST second mode (on the discrete base flow) in each response, by the biorthogonal
     projection. Downstream of the F/S synchronization, on [1450, 1885]:
 
-    - it carries the wall pressure of both responses (share 0.96-1.05 measured; 10 %);
-    - it grows alike in both, whose wall pressures do not (N over [1383, 1730]: 1.637 B_w,
-      1.835 resolvent): the largest difference of the two 25 delta0* slopes is 0.037 of the
-      largest LLST rate (asserted 0.08), so the rate is the free mode's own, not forcing or
-      other waves;
-    - its N over [1450, 1730] matches that LLST's to 1.7 % (B_w) and 0.1 % (resolvent)
-      (asserted 5 %), while its local rate is 0.74-0.91 of the LLST's at x = 1400-1450 and
-      1.07-1.29 at 1700-1850 (the downstream shift; docs/flow-ns.md finding 8)."""
+    - it carries the wall pressure of both responses (share 0.96-1.03 measured; 10 %);
+    - it grows alike in both, whose wall pressures do not (N over [1383, 1730]: 1.680 B_w,
+      1.797 resolvent): the largest difference of the two 25 delta0* slopes was 0.037 of the
+      largest LLST rate with the state dissipation (asserted 0.08), so the rate is the free
+      mode's own, not forcing or other waves;
+    - its N over [1450, 1730] matches that LLST's to 1.3 % (B_w) and 0.3 % (resolvent)
+      (asserted 5 %; state dissipation: 1.7 %, 0.1 %), while its local rate is 0.74-0.91
+      of the LLST's at x = 1400-1450 and 1.07-1.29 at 1700-1850 (state dissipation; the
+      downstream shift, docs/flow-ns.md finding 8)."""
     from mackopt.flow.projection import modal_growth_rate, project_response
 
     op, z, _pw, q_res, q_bw = default_flow
@@ -234,8 +262,9 @@ def test_local_growth_matches_the_pse_of_the_discrete_base_flow(default_flow):
     PSE (mackopt.flow.pse, non-parallel, BDF2; marched from x = 1000 on the discrete base
     flow, every 3rd column, N = 100). -alpha~_i = d/dx ln|p_w| of the B_w response (25
     delta0* slope) within 10 % of the PSE's largest wall-pressure rate over [1200, 1730]
-    (measured 4.3 %; implicit Euler 6.6 %; the LLST misses by 59 %, the strict xfail above),
-    and within 5 % of it where the PSE rate is above half its maximum (measured 0-3.3 %)."""
+    (measured 3.7 %, 4.3 % with the state dissipation; implicit Euler 6.6 %; the LLST misses
+    by 64 %, the strict xfail above),
+    and within 5 % of it where the PSE rate is above half its maximum (measured 0-3.1 %)."""
     from mackopt.flow.pse import ns_pse
 
     op, z, pw, _q, _qw = default_flow

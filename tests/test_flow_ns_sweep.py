@@ -108,6 +108,29 @@ def test_cli_rejects_a_base_flow_of_another_profile(capsys, tmp_path):
     assert rc == 2 and "profile 'default'" in capsys.readouterr().err
 
 
+def test_cli_base_flow_keeps_its_dissipation_form(capsys, tmp_path):
+    """A stored base flow is linearized with the NSConfig.dissipation_of it was computed
+    with (files written before the option: "state"); asking for the other form is refused
+    with both named, instead of mixing them."""
+    from mackopt.flow.cli import _base_operator, _read_base
+    from mackopt.flow.mesh import Mesh, mesh_profile
+    from mackopt.flow.ns2d import NSOperator
+
+    op = NSOperator(Mesh.build(mesh_profile("coarse")))
+    z = op.initial_guess()
+    np.savez(tmp_path / "base.npz", z=z, profile="coarse", case="paper", flow_case="paper")
+    *_, diss = _read_base(tmp_path / "base.npz")
+    assert diss == "state"
+    assert _base_operator(tmp_path, "coarse", op.case, z, diss).config.dissipation_of == "state"
+    rc = main(["flow", "responses", "--profile", "coarse", "--omegas", "0.1",
+               "--dissipation-of", "deviation", "--out", str(tmp_path)])  # fmt: skip
+    err = capsys.readouterr().err
+    assert rc == 2 and "dissipation of the state, not of the deviation" in err
+    np.savez(tmp_path / "base.npz", z=z, profile="coarse", case="paper", flow_case="paper",
+             dissipation_of="deviation")  # fmt: skip
+    assert _read_base(tmp_path / "base.npz")[-1] == "deviation"
+
+
 @pytest.mark.slow
 def test_cli_coarse_base_and_responses(capsys, tmp_path):
     """End to end on the coarse profile (measured 26 s: Newton 21 s, one frequency 5 s)."""
@@ -116,6 +139,9 @@ def test_cli_coarse_base_and_responses(capsys, tmp_path):
     assert main(["flow", "base", "--profile", "coarse", "--out", str(tmp_path), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["residual_max"] <= 1e-11 and doc["Tw_err_max"] < 0.02
+    assert doc["dissipation_of"] == "deviation"  # the NSConfig default, stored with it
+    with np.load(tmp_path / "base.npz") as d:
+        assert str(d["dissipation_of"]) == "deviation"
     assert {"base.npz", "base.json", "base_flow.png"} <= {p.name for p in tmp_path.iterdir()}
     argv = ["flow", "responses", "--profile", "coarse", "--omegas", "0.237", "--probes", "4",
             "--out", str(tmp_path), "--json"]  # fmt: skip

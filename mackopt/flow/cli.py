@@ -253,16 +253,17 @@ def _station_base_flow(path: Path, case):
     path = path / "base.npz" if path.is_dir() else path
     if not path.exists():
         raise FlowError(f"{path}: no base flow (run 'mackopt flow base --out DIR' first)")
-    prof, _case, flow_case, z = _read_base(path)
+    prof, _case, flow_case, z, diss = _read_base(path)
     if flow_case != case.name:
         raise FlowError(f"{path} is a base flow of case {flow_case!r}, not {case.name!r}")
-    op = _base_operator(path, prof, case, z)
+    op = _base_operator(path, prof, case, z, diss)
     x = op.mesh.x
     return ns_station_base_flow(op, op.full_state(z), x[(x > 0.0) & (x <= op.mesh.config.x_useful)])
 
 
-def _read_base(path: Path) -> tuple[str, str, str, np.ndarray]:
-    """(profile, case, flow case, unknowns z) of a ``mackopt flow base`` file."""
+def _read_base(path: Path) -> tuple[str, str, str, np.ndarray, str]:
+    """(profile, case, flow case, unknowns z, dissipation_of) of a ``mackopt flow base``
+    file (files written before ``dissipation_of`` existed: ``"state"``)."""
     from .gas import FlowError
 
     with np.load(path) as d:
@@ -270,16 +271,24 @@ def _read_base(path: Path) -> tuple[str, str, str, np.ndarray]:
             raise FlowError(f"{path} is not a base flow of 'mackopt flow base' (no z/profile)")
         prof, case = str(d["profile"]), str(d["case"])
         flow_case = str(d["flow_case"]) if "flow_case" in d.files else case
-        return prof, case, flow_case, np.array(d["z"])
+        diss = str(d["dissipation_of"]) if "dissipation_of" in d.files else "state"
+        return prof, case, flow_case, np.array(d["z"]), diss
 
 
-def _base_operator(path: Path, profile: str, case, z: np.ndarray):
+def _ns_config(dissipation_of: str | None):
+    """NSConfig of the CLI (``--dissipation-of``; None: the NSConfig default)."""
+    from .ns2d import NSConfig
+
+    return NSConfig() if dissipation_of is None else NSConfig(dissipation_of=dissipation_of)
+
+
+def _base_operator(path: Path, profile: str, case, z: np.ndarray, dissipation_of: str):
     """The NS operator of ``profile`` for ``case``, checked against the unknowns ``z``."""
     from .gas import FlowError
     from .mesh import Mesh, mesh_profile
     from .ns2d import NSOperator
 
-    op = NSOperator(Mesh.build(mesh_profile(profile)), case)
+    op = NSOperator(Mesh.build(mesh_profile(profile)), case, _ns_config(dissipation_of))
     if z.shape != (op.n,):
         raise FlowError(f"{path} has {z.size} unknowns, the {profile} mesh {op.n}")
     return op
@@ -413,6 +422,10 @@ def add_flow(sub: Any) -> None:
                     help="frequencies omega = F (comma-separated)")  # fmt: skip
     om.add_argument("--f-range", nargs=3, metavar=("LO", "HI", "N"),
                     help="N equispaced frequencies in [LO, HI] (default 0.05 0.35 31)")  # fmt: skip
+    p.add_argument("--dissipation-of", choices=("state", "deviation"), default=None,
+                   help="artificial dissipation of the state q or of its deviation from the "
+                   "reference (similarity) state, q - q_ref, when a base flow is computed "
+                   "(default: NSConfig's, 'deviation'); a stored base keeps its own")  # fmt: skip
     p.add_argument("--probes", type=int, default=0,
                    help="extra equispaced wall-pressure probes along x (default 0)")  # fmt: skip
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
@@ -752,14 +765,19 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
 
     path = out / "base.npz"
     if args.action != "base" and path.exists():
-        prof, case, flow_case, z = _read_base(path)
+        prof, case, flow_case, z, diss = _read_base(path)
         if prof != args.profile or case != args.case or flow_case != args.flow_case.name:
             raise FlowError(
                 f"{path} is a base flow of case {flow_case!r}, profile {prof!r}, not "
                 f"{args.flow_case.name!r}/{args.profile!r}: use another --out or run "
                 "'flow base'"
             )
-        op = _base_operator(path, args.profile, args.flow_case, z)
+        if args.dissipation_of is not None and args.dissipation_of != diss:
+            raise FlowError(
+                f"{path} is a base flow with the dissipation of the {diss}, not of the "
+                f"{args.dissipation_of}: use another --out or run 'flow base'"
+            )
+        op = _base_operator(path, args.profile, args.flow_case, z, diss)
         log(f"base flow read from {path}")
         summary = (
             json.loads((out / "base.json").read_text()) if (out / "base.json").exists() else {}
@@ -769,9 +787,11 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
     from .steady import NewtonConfig, solve_base_flow
 
     t0 = time.perf_counter()
-    op = NSOperator(Mesh.build(mesh_profile(args.profile)), args.flow_case)
+    op = NSOperator(
+        Mesh.build(mesh_profile(args.profile)), args.flow_case, _ns_config(args.dissipation_of)
+    )
     log(f"Newton base flow, case {op.case.name}, profile {args.profile}: {op.nx} x {op.ny} "
-        f"points, n = {op.n}")  # fmt: skip
+        f"points, n = {op.n}, dissipation of the {op.config.dissipation_of}")  # fmt: skip
 
     def progress(s):
         log(f"  it {s.iteration}: max|N| = {s.res_max:.3e}, |N|_2 = {s.res_l2:.3e}, step "
@@ -790,6 +810,7 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
         path, z=bf.z, Q=bf.Q, x=x, y=op.mesh.y, Tw=tw, delta_star=ds,
         delta_star_similarity=ds_sim, Tw_similarity=op.base.Tw_Te, history=hist,
         profile=args.profile, case=args.case, flow_case=op.case.name,
+        dissipation_of=op.config.dissipation_of,
     )  # fmt: skip
     sel = (x >= 300.0) & (x <= op.mesh.config.x_useful)
     err = ds[sel] / ds_sim[sel] - 1.0
@@ -797,6 +818,7 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
     summary = {
         "case": args.case, "flow_case": op.case.name, "mach": op.mach, "Re_delta0": op.Re,
         "x0": op.scales.x0, "profile": args.profile, "n": op.n, "shape": [op.nx, op.ny],
+        "dissipation": op.config.dissipation, "dissipation_of": op.config.dissipation_of,
         "residual_max": bf.residual_max, "newton_steps": len(bf.history) - 1,
         "history_max_residual": [h.res_max for h in bf.history],
         "Tw_similarity": op.base.Tw_Te, "Tw_range": [float(tw[sel].min()), float(tw[sel].max())],

@@ -7,7 +7,7 @@ mu_inf, time by delta0*/U_inf. Then ``p = rho T/(gamma M^2)``,
 ``E = T/(gamma (gamma-1) M^2) + (u^2 + v^2)/2`` and, with ``Re = Re_delta0*`` (about 2121 for
 the paper's case),
 
-    d/dt [rho, rho u, rho v, rho E] + dF/dx + dG/dy = -sigma (q - q_ref) - D(q)
+    d/dt [rho, rho u, rho v, rho E] + dF/dx + dG/dy = -sigma (q - q_ref) - D(q - q_ref)
 
     tau = mu/Re (grad u + grad u^T + (lambda/mu) div u I)
     heat flux = -mu/(Re Pr (gamma-1) M^2) grad T,  mu = T^{3/2} (1 + s)/(T + s), s = S/T_inf
@@ -24,8 +24,9 @@ Discretization: 4th-order central first and second derivatives on the unit-space
 grid (4th-order biased closures at the two points next to each boundary), mapped with
 metrics computed by the same operators; inviscid fluxes in conservative form, viscous terms
 expanded so that every second derivative uses the narrow stencil (5 x 5 Jacobian stencil).
-Fourth-difference artificial dissipation ``D(q)`` with coefficient ``dissipation`` (damping
-rate ``dissipation (1 + 1/M)/h`` at the grid Nyquist wavenumber). Sponge ``sigma``: cubic
+Fourth-difference artificial dissipation ``D(q - q_ref)`` (``NSConfig.dissipation_of``;
+or ``D(q)``) with coefficient ``dissipation`` (damping rate ``dissipation (1 + 1/M)/h`` at
+the grid Nyquist wavenumber). Sponge ``sigma``: cubic
 ramps over the outlet sponge and above ``y_sponge``, towards the reference state.
 """
 
@@ -148,7 +149,13 @@ class NSConfig:
     the wall density closure (``"normal_momentum"``: wall pressure from the wall-normal
     momentum balance; ``"continuity"``: rho_w an unknown advanced by continuity) and the
     reference state's outer v (``"decay"``: the similarity v decays to 0 above delta99;
-    ``"similarity"``: unchanged)."""
+    ``"similarity"``: unchanged), and what the dissipation acts on (``dissipation_of``):
+    ``"deviation"`` (default), D(q - q_ref) with the reference state q_ref of the inlet and
+    sponges (the similarity field, or that of :meth:`NSOperator.set_reference`);
+    ``"state"``, D(q), the only form before session 16. Both have the same Jacobian, so the
+    same damping of perturbations and grid-scale waves; the deviation form puts no
+    dissipation error of order eps h^3 on the smooth layer itself, which on the default
+    mesh changed the response amplitude by a factor 2 (docs/flow-ns.md)."""
 
     sponge_strength: float = 0.5
     top_sponge_strength: float = 0.1
@@ -156,8 +163,13 @@ class NSConfig:
     complex_step: float = 1e-30
     wall_density: str = "normal_momentum"
     outer_v: str = "decay"
+    dissipation_of: str = "deviation"
 
     def __post_init__(self) -> None:
+        if self.dissipation_of not in ("state", "deviation"):
+            raise FlowError(
+                f"dissipation_of must be 'state' or 'deviation', got {self.dissipation_of!r}"
+            )
         if self.outer_v not in ("similarity", "decay"):
             raise FlowError(f"outer_v must be 'similarity' or 'decay', got {self.outer_v!r}")
         if self.wall_density not in ("continuity", "normal_momentum"):
@@ -221,6 +233,7 @@ class NSOperator:
         self._cdx = eps * self._ax1
         self._cdy = eps * self._ay1
         self.q_sim = self.similarity_state()
+        self._d_ref = self._reference_dissipation()
         self._T_inlet_wall = float(self.primitives(self.q_sim[0, 0])["T"])
         self._w1 = self._D1y[0].toarray()[0, :5]
         self._w2 = self._D2y[0].toarray()[0, :6]
@@ -278,6 +291,7 @@ class NSOperator:
         if Q.shape != self.q_sim.shape or not np.all(np.isfinite(Q)):
             raise FlowError(f"Q must be a finite array of shape {self.q_sim.shape}, got {Q.shape}")
         self.q_sim = Q.copy()
+        self._d_ref = self._reference_dissipation()
         self._T_inlet_wall = float(self.primitives(self.q_sim[0, 0])["T"])
 
     def conservative(self, rho, u, v, T) -> np.ndarray:
@@ -440,10 +454,22 @@ class NSOperator:
             r[..., 1:3] += forcing
         return r
 
-    def _dissipation(self, Q: np.ndarray) -> np.ndarray:
+    def _fourth_difference(self, Q: np.ndarray) -> np.ndarray:
+        """D(Q): the 4th-difference dissipation of a full state (..., nx, ny, 4)."""
         Qf = np.moveaxis(Q, -1, 0)
         d = self._ix(self._D4x, Qf) * self._cdx + self._iy(self._D4y, Qf) * self._cdy
         return np.moveaxis(d, 0, -1)
+
+    def _dissipation(self, Q: np.ndarray) -> np.ndarray:
+        d = self._fourth_difference(Q)
+        return d if self._d_ref is None else d - self._d_ref
+
+    def _reference_dissipation(self) -> np.ndarray | None:
+        """D(q_ref) when the dissipation acts on the deviation from the reference state
+        (``dissipation_of="deviation"``; D is linear, so D(q - q_ref) = D(q) - D(q_ref))."""
+        if self.config.dissipation_of != "deviation" or self.config.dissipation == 0:
+            return None
+        return self._fourth_difference(self.q_sim)
 
     def residual(self, z: np.ndarray) -> np.ndarray:
         """``N(z)``: the time derivative of the unknowns (real or complex z)."""
