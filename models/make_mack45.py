@@ -13,6 +13,14 @@ state by models/stage_impulse.py), which this script reads as it reads a run's d
 
 (and U+5, rho-5, rho+5), reproducing them (tests/test_stage_impulse.py).
 
+The kept runs' base flows were computed with the artificial dissipation acting on the state,
+``NSConfig(dissipation_of="state")``, the only form before session 16 (their base-flow
+records have no ``dissipation_of`` entry). The current default acts on the deviation from
+the similarity layer, which on this profile doubles the response level downstream and
+brings it within 23 % of its y limit (docs/flow-ns.md, "Convergence and cost"). To
+reproduce the kept runs, add ``--dissipation-of state`` to the impulse command. To make
+new ones with the current default, leave it out (five runs, ~5 h here; not yet done).
+
 ROM sets (mack45_feedback.npz, mack45_feedforward.npz): `mackopt ident` of the run's
 DATA files (data-feedback.npz: y = y_fb; data-feedforward.npz: y = y_ff; z1..z6; bilinear
 Crank-Nicolson sequences, identified exactly with ERA + the Tustin inverse) with the options
