@@ -26,8 +26,8 @@ metrics computed by the same operators; inviscid fluxes in conservative form, vi
 expanded so that every second derivative uses the narrow stencil (5 x 5 Jacobian stencil).
 Fourth-difference artificial dissipation ``D(q - q_ref)`` (``NSConfig.dissipation_of``;
 or ``D(q)``) with coefficient ``dissipation`` (damping rate ``dissipation (1 + 1/M)/h`` at
-the grid Nyquist wavenumber). Sponge ``sigma``: cubic
-ramps over the outlet sponge and above ``y_sponge``, towards the reference state.
+the grid Nyquist wavenumber). Sponge ``sigma``: cubic ramps over the outlet sponge and
+above ``y_sponge``, towards the reference state.
 """
 
 from __future__ import annotations
