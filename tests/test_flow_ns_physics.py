@@ -167,25 +167,31 @@ def test_displacement_thickness_matches_the_similarity_layer_of_the_edge_state(d
     assert np.abs(err).max() <= 0.02, (err.min(), err.max())
 
 
-def _resolvent_rate_against_llst(default_flow, level: float):
-    """(x_level, max over [x_level, 1730] of |d/dx ln|p_w| - sigma_LLST| / max sigma) of
-    the optimal resolvent response at F, with x_level the station upstream of which the
-    fraction ``level`` of the optimal forcing's energy lies."""
+@pytest.fixture(scope="module")
+def resolvent_rate(default_flow):
+    """Of the optimal resolvent response at F: x [delta0*], the fraction of the optimal
+    forcing's energy upstream of each x, the pointwise d/dx ln|p_w| and sigma_LLST at the
+    wall points x > 0 (the inlet value is prescribed, 0)."""
     op, z, _pw, q, _qw = default_flow
     A = op.jacobian(z)
     norm = chu_norm(op, op.full_state(z))
     f = norm.P.T @ (1j * F * q - A @ q)  # the forcing that made the response
     dens = (np.abs(norm.forcing_field(np.sqrt(norm.w_f) * f)) ** 2).sum(axis=(1, 2))
     x = op.mesh.x
-    x_lev = float(x[np.searchsorted(np.cumsum(dens) / dens.sum(), level)])
     pw = np.asarray(wall_pressure_jacobian(op, z) @ q)
     xl = np.arange(800.0, 1910.0, 10.0)
     sig = np.interp(x, xl, llst_growth_rate(F, xl, N=80).sigma)
-    u = x > 0  # central differences on the whole wall (the inlet value is prescribed, 0)
-    rate = log_growth_rate(x[u], pw[u])
+    u = x > 0  # central differences on the whole wall
+    return x, np.cumsum(dens) / dens.sum(), u, log_growth_rate(x[u], pw[u]), sig[u]
+
+
+def _resolvent_rate_against_llst(resolvent_rate, level: float) -> tuple[float, float]:
+    """(x_level, max over [x_level, 1730] of |d/dx ln|p_w| - sigma_LLST| / max sigma), with
+    x_level the station upstream of which the fraction ``level`` of the forcing lies."""
+    x, frac, u, rate, sig = resolvent_rate
+    x_lev = float(x[np.searchsorted(frac, level)])
     m = (x[u] >= x_lev) & (x[u] <= X_RANGE[1])
-    err = np.abs(rate[m] - sig[u][m]) / np.max(sig[u][m])
-    return x_lev, float(err.max())
+    return x_lev, float((np.abs(rate[m] - sig[m]) / np.max(sig[m])).max())
 
 
 @pytest.mark.slow
@@ -196,23 +202,23 @@ def _resolvent_rate_against_llst(default_flow, level: float):
     "there the rate differs by 0.112 of the largest LLST rate (from x = 1383 on: 0.091; the "
     "former state-dissipation base flow: 0.086 from its x95 = 1383). docs/flow-ns.md finding 7",
 )
-def test_resolvent_response_growth_matches_llst_downstream_of_its_forcing(default_flow):
+def test_resolvent_response_growth_matches_llst_downstream_of_its_forcing(resolvent_rate):
     """Issue 5 as in the paper's figure 3e, whose response is the optimal resolvent one: the
     pointwise local growth rate ``d/dx ln|p_w|`` at F = 0.237 within 10 % (of the largest
     LLST rate there) of the LLST rate from x95, where 95 % of the optimal forcing's energy
     lies upstream, to x = 1730. Upstream of x95 the response is forced, not a free mode (the
     issue's interval starts at 1200: see the B_w test above)."""
-    x95, err = _resolvent_rate_against_llst(default_flow, 0.95)
+    x95, err = _resolvent_rate_against_llst(resolvent_rate, 0.95)
     assert 1000.0 < x95 < 1600.0
     assert err <= 0.10, (err, x95)
 
 
 @pytest.mark.slow
-def test_resolvent_response_growth_matches_llst_where_its_forcing_has_ended(default_flow):
+def test_resolvent_response_growth_matches_llst_where_its_forcing_has_ended(resolvent_rate):
     """The same check from x99, where 99 % of the optimal forcing's energy lies upstream
     (added in session 16 when the x95 form above began to fail at its first point; measured
     x99 = 1480, 0.091, the largest difference at x = 1726, towards branch II)."""
-    x99, err = _resolvent_rate_against_llst(default_flow, 0.99)
+    x99, err = _resolvent_rate_against_llst(resolvent_rate, 0.99)
     assert 1200.0 < x99 < 1700.0
     assert err <= 0.10, (err, x99)
 
