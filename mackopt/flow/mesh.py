@@ -159,9 +159,10 @@ PROFILES: dict[str, MeshConfig] = {
     "default": MeshConfig(
         "default", nx=800, nx_sponge=32, ny=120, dy_wall=0.03, dy_max=0.25, y_inner=16.0
     ),
-    # default's x with dy = 0.1 for 1.1 <= y <= 16 (210 cells; session 15): N and local rates
-    # as default's to 3.6 %, and the response amplitude, which default has ~40 % low at the
-    # domain end, within ~6 % of its y limit (docs/flow-ns.md, "Convergence and cost");
+    # default's x with dy = 0.1 for 1.1 <= y <= 16 (210 cells; session 15): with the
+    # dissipation of the deviation (session 16) N within 0.6 % of default's and the response
+    # amplitude at the domain end within 0.3 % of its y limit, where default is 23 % high
+    # (docs/flow-ns.md, "Convergence and cost");
     # 695 552 unknowns, complex LU 8.3e8 entries: 17.8 GiB run peak in core, 15.5 GiB out of
     # core (MACKOPT_LU_OOC_DIR); 7.5 min for Newton and one frequency on 2 cores
     "fine": MeshConfig(
