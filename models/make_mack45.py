@@ -13,28 +13,35 @@ state by models/stage_impulse.py), which this script reads as it reads a run's d
 
 (and U+5, rho-5, rho+5), reproducing them (tests/test_stage_impulse.py).
 
-The kept runs' base flows were computed with the artificial dissipation acting on the state,
-``NSConfig(dissipation_of="state")``, the only form before session 16 (their base-flow
-records have no ``dissipation_of`` entry). The current default acts on the deviation from
-the similarity layer, which on this profile doubles the response level downstream and
-brings it within 23 % of its y limit (docs/flow-ns.md, "Convergence and cost"). To
-reproduce the kept runs, add ``--dissipation-of state`` to the impulse command. To make
-new ones with the current default, leave it out (five runs, ~5 h here; not yet done).
+The kept runs were made in session 17 with the solver's default artificial dissipation,
+which acts on the deviation from the similarity layer (``NSConfig(dissipation_of=
+"deviation")``, recorded in each run's impulse.json and in the ROM sets' provenance). The
+runs shipped until session 16 had the former form, on the state (``--dissipation-of
+state``), whose error on the base flow halved the response level downstream
+(docs/flow-ns.md, "Convergence and cost"; their numbers: docs/paper-comparison.md, the
+"session 12" figures).
 
 ROM sets (mack45_feedback.npz, mack45_feedforward.npz): `mackopt ident` of the run's
 DATA files (data-feedback.npz: y = y_fb; data-feedforward.npz: y = y_ff; z1..z6; bilinear
 Crank-Nicolson sequences, identified exactly with ERA + the Tustin inverse) with the options
 below (each ERA order the smallest reproducing its response within 2 %, at most 40, after
 the removal of unstable ERA modes; the dead time of an apparent T_zy~ at least where it has
-0.25 % of its energy, at most 5 % of its H2 norm; W_y within 2 %); the command, the data's
-source (profile, mesh size, dt, samples, commit, the flow command) and the fit errors are in
-each set's provenance (``RomSet.provenance``).
+0.25 % of its energy, at most 5 % of its H2 norm; |W_y| within 1 % of its peak); the
+command, the data's source (profile, mesh size, dt, samples, commit, the flow command, the
+base flow's dissipation form) and the fit errors are in each set's provenance
+(``RomSet.provenance``).
 
 Why 2 % and not 5 %: a ROM must predict the *closed-loop* residual, which is a fraction of
 the open-loop response (Fb6z leaves 40 % of z6's H2 norm), so its open-loop error is
 amplified in relative terms. With 5 % ROMs the Fb6z design's local H2 norm at z6 was 7 % lower
 on the ROM than on the full model (the residual at F = 0.1-0.2 missed); with 2 % ROMs the
 same controller is predicted within 1.4 % at every sensor (docs/paper-comparison.md).
+
+Why 1 % for W_y (session 17; 2 % before): ``W_y`` colours the disturbance of every
+performance channel, ``|T_zw| = |T_zy~| |W_y|``, so its error adds to each one. On the
+session 17 data a 2 % magnitude tolerance was met at order 8 with a 3.0-3.7 % H2 error of
+``|W_y|`` against ``|T_yw|``, and the ROM's ``|T_zw|`` missed the full model's by 2.6-6.5 %
+(z6 worst); 1 % gives order 12, 1.4-1.8 % and 1.2-3.2 %.
 
 Frequency data (mack45_responses.npz, the ``responses.npz`` layout of `mackopt flow
 responses`): T(i omega) of w and u to y_ff, y_fb, z1..z6 and the 60 wall probes, from the
@@ -88,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="each ERA order: the smallest within this relative error")  # fmt: skip
     p.add_argument("--energy-drop", type=float, default=2.5e-3,
                    help="apparent responses: energy fraction the dead time may drop")  # fmt: skip
-    p.add_argument("--wy-tol", type=float, default=0.02, help="W_y magnitude error")
+    p.add_argument("--wy-tol", type=float, default=0.01, help="W_y magnitude error")
     p.add_argument("--plots", action="store_true", help="data-vs-ROM PNGs in OUT/NAME_plots")
     p.add_argument("--off-design", metavar="TAG", default=None,
                    help="write only NAME_responses_TAG.npz of an off-design run, e.g. U-5 "
@@ -107,9 +114,13 @@ def main(argv: list[str] | None = None) -> int:
     command = "python models/make_mack45.py " + " ".join(sys.argv[1:] if argv is None else argv)
     summary: dict = {}
     imp = load_impulse(d / "impulse.npz")
+    base = json.loads((d / "impulse.json").read_text()).get("base", {})
     for setup in ("feedback", "feedforward"):
         t0 = time.perf_counter()
         data = IdentData.load(d / f"data-{setup}.npz")
+        # the base flow's dissipation form (runs before session 17 wrote it only in
+        # impulse.json; base flows without the entry are of the "state" form)
+        data.source = {"dissipation_of": base.get("dissipation_of", "state"), **(data.source or {})}
         res = identify(data, cfg, command=command)
         rs = res.romset
         pos = dict(zip(imp["sensor_names"], np.asarray(imp["sensor_x"], float), strict=True))

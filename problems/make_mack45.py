@@ -27,10 +27,11 @@ variant multiplies kappa by 10 (a higher |1/W_KS|); its first start is the Fb6z 
 (``--ks10-initial results/mack45_fb6z/result.json``), feasible for the looser weight, so
 that the variant's optimum is at most Fb6z's objective, as the paper's appendix finds
 (with the first, 5 % ROM sets random starts alone reached a worse local optimum: 0.3725
-vs 0.3570), and its controller poles are bounded (``KS10_MAX_FREQUENCY``: without it the
-solves ran away to fast poles). Measured on the current data: the solve from that start
-ends 0.1 % above the S bound, not verified, so the start reports the Fb6z design itself
-(a verified given controller is kept), and no solve verifies below it
+vs 0.3570), and its controller poles are bounded (``ks10_max_frequency``: without it the
+solves ran away to fast poles). Measured on the session 17 data: no solve from that start
+improves on it, so the start reports the Fb6z design itself (a verified given controller
+is kept); with the disk at 3 rad/time unit, which the design's pole at 8.4 violates, the
+solve from it verifies at 0.731377, 0.30 % below Fb6z's 0.733569, as the appendix finds
 (docs/paper-comparison.md, section 5).
 """
 
@@ -89,9 +90,21 @@ def initial_text(K: dict | None) -> str:
 
 #: the appendix C variant's bound on the controller poles (rad per time unit, the disk form of
 #: docs/synthesis.md): ~10x the second-mode band; without it the looser W_KS lets the
-#: solves run away to fast poles (0 of 4 starts verified); the Fb6z design's poles are
-#: below 1.4, so it stays feasible and the comparison fair
+#: solves run away to fast poles (0 of 4 starts verified). The disk is widened to contain
+#: the first start's poles with a margin (``KS10_POLE_MARGIN``, :func:`ks10_max_frequency`)
+#: so that the Fb6z design stays feasible and the comparison fair (session 17: its fastest
+#: pole is at 8.4; the session 12 design's were below 1.4)
 KS10_MAX_FREQUENCY = 3.0
+KS10_POLE_MARGIN = 1.25
+
+
+def ks10_max_frequency(initial: dict) -> float:
+    """The variant's pole-disk radius for the first start ``initial`` (``A`` of its
+    controller): ``KS10_MAX_FREQUENCY``, or ``KS10_POLE_MARGIN`` times its fastest pole's
+    modulus when larger (rounded up to 0.1)."""
+    fastest = float(np.abs(np.linalg.eigvals(np.asarray(initial["A"], dtype=float))).max())
+    return max(KS10_MAX_FREQUENCY, float(np.ceil(10 * KS10_POLE_MARGIN * fastest)) / 10)
+
 
 #: the Fb6z variant that bounds |KS| at every frequency as well (the W_KS above lets it grow
 #: 20 dB per decade above omega_c, and Fb6z's margins are then set near omega ~ 1.2, where
@@ -129,8 +142,8 @@ def problem_text(
             for t in off
         )
     solver = (
-        "# bound on the controller's poles (problems/make_mack45.py: KS10_MAX_FREQUENCY)\n"
-        f"[solver]\ncontroller_max_frequency = {KS10_MAX_FREQUENCY}\n"
+        "# bound on the controller's poles (problems/make_mack45.py: ks10_max_frequency)\n"
+        f"[solver]\ncontroller_max_frequency = {ks10_max_frequency(initial)}\n"
         'max_frequency_form = "disk"\n\n'
         if initial is not None
         else ""

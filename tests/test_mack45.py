@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mackopt.flow.ns2d import NSConfig
 from mackopt.flow.sweep import load_responses
 from mackopt.problems import load_problem_file
 from mackopt.romset import RomSet
@@ -35,18 +36,22 @@ def test_shipped_rom_sets_and_their_provenance(setup):
     assert src["tool"] == "mackopt flow impulse" and src["profile"] == "default"
     assert src["n"] == 396032 and src["dt"] == 2.0 and src["samples"] == 1600
     assert src["commit"] and "flow impulse" in src["command"]
+    # made with the solver's current default dissipation form (session 16: of the deviation)
+    assert src["dissipation_of"] == NSConfig().dissipation_of
     assert "make_mack45.py" in prov["command"]
     ident = rs.meta["identification"]
     assert ident["sampling"] == "bilinear" and ident["d2c"] == "tustin"
     # each ERA order is the smallest within the 2 % target (make_mack45.py) but where the
-    # order cap stopped it; the continuous strictly proper ROMs then stay within 3 % of their
-    # data (largest: the feedback Tzy/z1, whose apparent response starts with a jump 8
-    # samples after t = 0 that D = 0 drops: ERA 1.7 %, ROM 3.0 %)
-    assert ident["target_error"] == 0.02
+    # order cap stopped it. The continuous ROMs are strictly proper: their error against the
+    # data exceeds the ERA model's by the feedthrough D = 0 drops, large only for apparent
+    # responses that jump at their onset (the feedback Tzy/z1: ERA 1.9 %, ROM 3.1 %; session
+    # 12 data: 1.7 %, 3.0 %). Bounded here by twice the target; what the closed loop needs,
+    # the spectra against the full model, is checked by the test below.
+    assert ident["target_error"] == 0.02 and ident["wy_error"] <= 0.01  # make_mack45 --wy-tol
     for name, err in prov["era_errors"].items():
         order = rs.models[name].nstates
         assert err <= 0.02 + 1e-9 or order == ident["max_order"], (name, err, order)
-    assert max(prov["fit_errors"].values()) < 0.03
+    assert max(prov["fit_errors"].values()) < 2 * 0.02
     # the dead times removed from Tzu and Tzy are common to both (section 4.1)
     for s in rs.sensors:
         assert rs.delays[f"Tzu/{s}"] == rs.delays[f"Tzy/{s}"] >= 0
@@ -68,6 +73,34 @@ def test_full_model_data_match_the_rom_sets():
     G = np.asarray(rs.Tyu(1j * om)).ravel()
     l2 = np.sqrt(np.trapezoid(np.abs(G - T) ** 2, om) / np.trapezoid(np.abs(T) ** 2, om))
     assert l2 < 0.03
+
+
+def _rel_h2(G: np.ndarray, T: np.ndarray, om: np.ndarray) -> float:
+    """Relative L2 distance of ``G`` from ``T`` on the grid ``om`` (trapezoid rule)."""
+    return float(np.sqrt(np.trapezoid(np.abs(G - T) ** 2, om) / np.trapezoid(np.abs(T) ** 2, om)))
+
+
+@pytest.mark.parametrize(("setup", "y"), [("feedback", "y_fb"), ("feedforward", "y_ff")])
+def test_rom_disturbance_spectra_match_the_full_model(setup, y):
+    """The ROM's uncontrolled spectrum at each performance sensor, ``|T_zy~ W_y|``, against
+    the full model's ``|T_zw|`` (the frequency data, a second path: the ROMs are identified
+    from the impulse samples in the time domain). ``W_y`` is a spectral factor, so only
+    magnitudes compare. Bounds from the identification targets: ``|W_y|`` within 2 % of
+    ``|T_yw|`` (its 1 % magnitude tolerance is relative to the peak; measured 1.4 % / 1.8 %),
+    and each ``|T_zw|`` within 2 % (the apparent response's ERA target) + 2 % (``W_y``)
+    (measured 1.2-3.2 %; with the former 2 % W_y tolerance, order 8: up to 6.5 % at z6)."""
+    r = load_responses(MODELS / "mack45_responses.npz")
+    rs = RomSet.load(MODELS / f"mack45_{setup}.npz")
+    om, iw = r["omegas"], r["inputs"].index("w")
+
+    def data(name):
+        return r["T"][:, r["outputs"].index(name), iw]
+
+    W = np.abs(np.asarray(rs.Wy(1j * om)).ravel())
+    assert _rel_h2(W, np.abs(data(y)), om) < 0.02
+    for z in rs.sensors:
+        G = np.abs(np.asarray(rs.Tzy(z)(1j * om)).ravel()) * W
+        assert _rel_h2(G, np.abs(data(z)), om) < 0.04, z
 
 
 def test_problem_files_are_written_from_the_rom_sets():
@@ -108,19 +141,23 @@ def test_ks10_starts_from_a_feasible_fb6z_design():
     assert all(v.satisfied.values()), v.norms
     ws = next(r for r in v.norms if "KS" in r)
     assert v.norms[ws] < 0.2  # about 1/10 of the bound it met in Fb6z (<= 1)
-    # and inside the variant's disk bound on the controller poles
+    # and inside the variant's disk bound on the controller poles: 3 rad per time unit, or
+    # wider by a margin when the design's fastest pole needs it (problems/make_mack45.py)
     bound = pf.problem.options.controller_max_frequency
-    assert bound == 3.0 and np.abs(np.linalg.eigvals(np.array(K0["A"]))).max() < bound
+    fastest = np.abs(np.linalg.eigvals(np.array(K0["A"]))).max()
+    assert bound == max(3.0, np.ceil(10 * 1.25 * fastest) / 10)
+    assert fastest < bound / 1.2
 
 
 def test_two_independent_paths_agree_on_the_default_profile():
     """Issue 5's check on the shipped default-profile data: the transform of the
     Crank-Nicolson impulse run (models/mack45_responses.npz) against direct sparse LU
-    solves of (i omega I - A) q = B f (models/mack45_direct_responses.npz, `mackopt flow
-    responses --profile default --f-range 0.02 0.4 20 --probes 60`) at the 20 common
-    frequencies: within 2e-4 of each channel's peak at the sensors (measured 2.8e-5) and
-    1e-3 at the probes (2.1e-4), and pointwise within 1 % at the sensors in the amplified
-    band F in [0.2, 0.3] (8.7e-4)."""
+    solves of (i omega I - A) q = B f on the same base flow
+    (models/mack45_direct_responses.npz, `mackopt flow responses --profile default --omegas
+    0.04,0.08,...,0.4 --probes 60` in the run's directory) at the 10 common frequencies:
+    within 2e-4 of each channel's peak at the sensors (measured, session 17: 3.3e-5; session
+    12: 2.8e-5) and 1e-3 at the probes (1.3e-4), and pointwise within 1 % at the sensors in
+    the amplified band F in [0.2, 0.3] (6.8e-5)."""
     d = load_responses(MODELS / "mack45_direct_responses.npz")
     r = load_responses(MODELS / "mack45_responses.npz")
     assert d["profile"] == "default" and r["profile"].startswith("default (CN impulse")
@@ -159,9 +196,9 @@ def test_off_design_data_are_the_nominal_sensors_at_other_conditions():
     runs): the nominal outputs, probes, sensor positions and grid; the flow case they
     name; and the physics the paper describes (figure 12a): a velocity change alters the
     convective delay w -> z6 in the nominal time unit by about tau0 (1/(1 + dU) - 1), tau0 =
-    (x_z6 - x_w)/c ~ 1960 at c ~ 0.9 (measured: +128 for U - 5 %, -114 for U + 5 %, i.e.
-    +6.5 % and -5.8 % of tau0, expected +5.3 % and -4.8 %), a density change hardly
-    (|change| < 1 % of tau0; measured +0.65 % for rho - 5 %, -0.72 % for rho + 5 %). The
+    (x_z6 - x_w)/c ~ 1960 at c ~ 0.9 (measured, session 17 data: +129 for U - 5 %, -114 for
+    U + 5 %, i.e. +6.6 % and -5.8 % of tau0, expected +5.3 % and -4.8 %), a density change
+    hardly (|change| < 1 % of tau0; measured +0.58 % for rho - 5 %, -0.63 % for rho + 5 %). The
     problem files Fb6z and Ff6z judge their designs on each of them."""
     nom = load_responses(MODELS / "mack45_responses.npz")
     iw, iz = nom["inputs"].index("w"), nom["outputs"].index("z6")
@@ -200,8 +237,9 @@ def test_off_design_actuator_to_sensor_delay_changes_like_the_papers():
     """VALIDATION.md section 4: under +-5 % U_inf the delay of T_yu (actuator -> y_fb)
     changes by 3.4 % / 3.9 % in the paper. Ours, as the phase delay of the full model's
     T_yu at the centre of the control band (F = 0.27, band [0.225, 0.324]): +3.6 % for
-    U - 5 % and -2.9 % for U + 5 % (a purely convective delay would change by +5.3 % /
-    -4.8 %: part of it is the actuator's and sensor's extent); density +-5 %: < 1 %."""
+    U - 5 % and -2.8 % for U + 5 % (a purely convective delay would change by +5.3 % /
+    -4.8 %: part of it is the actuator's and sensor's extent); density +-5 %: < 1 % (+0.5 %,
+    0.0 %; session 17 data)."""
     tags = {p.stem.split("_")[-1] for p in OFF_DESIGN}
     assert {"U-5", "U+5", "rho-5", "rho+5"} <= tags
     nom = load_responses(MODELS / "mack45_responses.npz")

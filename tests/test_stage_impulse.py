@@ -99,6 +99,7 @@ def test_kept_runs_are_the_sources_of_the_shipped_files(run, default_unknowns):
     (make_mack45.py's OMEGAS) to round-off; the nominal run is also the source of both ROM
     sets (their provenance's model fingerprint and command)."""
     from mackopt.flow.impulse import frequency_responses
+    from mackopt.flow.ns2d import NSConfig
     from mackopt.flow.sweep import load_responses
     from mackopt.romset import RomSet
 
@@ -108,6 +109,9 @@ def test_kept_runs_are_the_sources_of_the_shipped_files(run, default_unknowns):
     assert m, run.name
     ref = load_responses(MODELS / SHIPPED[run.name.removeprefix("flow-paper-default-s32")])
     assert imp["profile"] == "default" and meta["n"] == default_unknowns
+    # all five runs share the current default's base-flow dissipation form
+    base = json.loads((run / "impulse" / "impulse.json").read_text())["base"]
+    assert base["dissipation_of"] == NSConfig().dissipation_of, run.name
     assert imp["outputs"] == ref["outputs"] and imp["inputs"] == ref["inputs"]
     assert np.allclose(imp["probe_x"], ref["probe_x"])
     assert np.allclose(imp["sensor_x"], ref["sensor_x"])

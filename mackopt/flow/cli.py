@@ -731,7 +731,8 @@ def _flow_impulse(args, model, omegas, out: Path, summary: dict, log) -> int:
     d = path.parent
     files = [str(path)]
     source = {"flow_case": args.flow_case.name, "command": "mackopt " + " ".join(
-        shlex.quote(a) for a in sys.argv[1:]), "commit": _git_commit()}  # fmt: skip
+        shlex.quote(a) for a in sys.argv[1:]), "commit": _git_commit(),
+        "dissipation_of": summary.get("dissipation_of", "state")}  # fmt: skip
     for setup in SETUP_SENSORS:
         data = impulse_ident_data(imp, setup, source)
         files.append(str(data.save(d / f"data-{setup}.npz")))
