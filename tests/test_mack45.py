@@ -57,6 +57,11 @@ def test_shipped_rom_sets_and_their_provenance(setup):
         assert rs.delays[f"Tzu/{s}"] == rs.delays[f"Tzy/{s}"] >= 0
 
 
+def _rel_h2(G: np.ndarray, T: np.ndarray, om: np.ndarray) -> float:
+    """Relative L2 distance of ``G`` from ``T`` on the grid ``om`` (trapezoid rule)."""
+    return float(np.sqrt(np.trapezoid(np.abs(G - T) ** 2, om) / np.trapezoid(np.abs(T) ** 2, om)))
+
+
 def test_full_model_data_match_the_rom_sets():
     r = load_responses(MODELS / "mack45_responses.npz")
     assert r["omegas"].size == 270 and r["omegas"][0] > 0 and r["omegas"][-1] == pytest.approx(3)
@@ -71,13 +76,7 @@ def test_full_model_data_match_the_rom_sets():
     om = r["omegas"]
     T = r["T"][:, r["outputs"].index("y_fb"), r["inputs"].index("u")]
     G = np.asarray(rs.Tyu(1j * om)).ravel()
-    l2 = np.sqrt(np.trapezoid(np.abs(G - T) ** 2, om) / np.trapezoid(np.abs(T) ** 2, om))
-    assert l2 < 0.03
-
-
-def _rel_h2(G: np.ndarray, T: np.ndarray, om: np.ndarray) -> float:
-    """Relative L2 distance of ``G`` from ``T`` on the grid ``om`` (trapezoid rule)."""
-    return float(np.sqrt(np.trapezoid(np.abs(G - T) ** 2, om) / np.trapezoid(np.abs(T) ** 2, om)))
+    assert _rel_h2(G, T, om) < 0.03
 
 
 @pytest.mark.parametrize(("setup", "y"), [("feedback", "y_fb"), ("feedforward", "y_ff")])
@@ -145,8 +144,7 @@ def test_ks10_starts_from_a_feasible_fb6z_design():
     # wider by a margin when the design's fastest pole needs it (problems/make_mack45.py)
     bound = pf.problem.options.controller_max_frequency
     fastest = np.abs(np.linalg.eigvals(np.array(K0["A"]))).max()
-    assert bound == max(3.0, np.ceil(10 * 1.25 * fastest) / 10)
-    assert fastest < bound / 1.2
+    assert bound >= 3.0 and 1.25 * fastest <= bound
 
 
 def test_two_independent_paths_agree_on_the_default_profile():

@@ -732,7 +732,7 @@ def _flow_impulse(args, model, omegas, out: Path, summary: dict, log) -> int:
     files = [str(path)]
     source = {"flow_case": args.flow_case.name, "command": "mackopt " + " ".join(
         shlex.quote(a) for a in sys.argv[1:]), "commit": _git_commit(),
-        "dissipation_of": summary.get("dissipation_of", "state")}  # fmt: skip
+        "dissipation_of": summary["dissipation_of"]}  # fmt: skip
     for setup in SETUP_SENSORS:
         data = impulse_ident_data(imp, setup, source)
         files.append(str(data.save(d / f"data-{setup}.npz")))
@@ -783,6 +783,7 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
         summary = (
             json.loads((out / "base.json").read_text()) if (out / "base.json").exists() else {}
         )
+        summary.setdefault("dissipation_of", diss)  # base.json of session 16 or later has it
         return op, z, summary
     from .stations import edge_similarity_delta_star
     from .steady import NewtonConfig, solve_base_flow
