@@ -84,7 +84,8 @@ here = Path(__file__).resolve().parent
 OMEGAS = np.concatenate([0.004 * np.arange(1, 151), 0.6 + 0.02 * np.arange(1, 121)])
 
 
-def main(argv: list[str] | None = None) -> int:
+def parser() -> argparse.ArgumentParser:
+    """The command line of this script (its defaults are the shipped files' options)."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("run", type=Path, help="output directory of `mackopt flow impulse`")
     p.add_argument("--out", type=Path, default=here, help="where to write (default models/)")
@@ -100,17 +101,26 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--off-design", metavar="TAG", default=None,
                    help="write only NAME_responses_TAG.npz of an off-design run, e.g. U-5 "
                    "(from --U-change -5) or rho+5 (--rho-change 5)")  # fmt: skip
-    a = p.parse_args(argv)
-    d = a.run / "impulse"
-    a.out.mkdir(parents=True, exist_ok=True)
-    if a.off_design is not None:
-        return off_design(d, a.out, a.name, a.off_design)
-    cfg = IdentConfig(
+    return p
+
+
+def ident_config(a: argparse.Namespace) -> IdentConfig:
+    """The identification options of the parsed command line ``a``."""
+    return IdentConfig(
         era=EraConfig(hsv_tol=a.hsv_tol, max_order=a.max_order, unstable="remove"),
         wy=WyConfig(tol=a.wy_tol),
         target_error=a.target_error,
         apparent_energy_drop=a.energy_drop,  # at most sqrt(0.25 %) = 5 % of H2 norm
     )
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parser().parse_args(argv)
+    d = a.run / "impulse"
+    a.out.mkdir(parents=True, exist_ok=True)
+    if a.off_design is not None:
+        return off_design(d, a.out, a.name, a.off_design)
+    cfg = ident_config(a)
     command = "python models/make_mack45.py " + " ".join(sys.argv[1:] if argv is None else argv)
     summary: dict = {}
     imp = load_impulse(d / "impulse.npz")

@@ -42,19 +42,54 @@ def test_shipped_rom_sets_and_their_provenance(setup):
     ident = rs.meta["identification"]
     assert ident["sampling"] == "bilinear" and ident["d2c"] == "tustin"
     # each ERA order is the smallest within the 2 % target (make_mack45.py) but where the
-    # order cap stopped it. The continuous ROMs are strictly proper: their error against the
-    # data exceeds the ERA model's by the feedthrough D = 0 drops, large only for apparent
-    # responses that jump at their onset (the feedback Tzy/z1: ERA 1.9 %, ROM 3.1 %; session
-    # 12 data: 1.7 %, 3.0 %). Bounded here by twice the target; what the closed loop needs,
-    # the spectra against the full model, is checked by the test below.
+    # order cap stopped it; the continuous ROMs' errors: the test below
     assert ident["target_error"] == 0.02 and ident["wy_error"] <= 0.01  # make_mack45 --wy-tol
     for name, err in prov["era_errors"].items():
         order = rs.models[name].nstates
         assert err <= 0.02 + 1e-9 or order == ident["max_order"], (name, err, order)
-    assert max(prov["fit_errors"].values()) < 2 * 0.02
     # the dead times removed from Tzu and Tzy are common to both (section 4.1)
     for s in rs.sensors:
         assert rs.delays[f"Tzu/{s}"] == rs.delays[f"Tzy/{s}"] >= 0
+
+
+@pytest.mark.parametrize("setup", ["feedback", "feedforward"])
+def test_continuous_roms_miss_their_data_only_by_the_onset_sample(setup):
+    """The Tustin inverse of the ERA models is exact, so after its onset sample each shipped
+    continuous ROM reproduces the (dead-time shifted) data it was identified from exactly as
+    well as its ERA model: within the 2 % target but where the order cap stopped it. All
+    that the strictly proper ROM misses beyond is the onset sample, which ERA fits with its
+    free ``D_d``; the continuous feedthrough it implies is dropped (``D = 0``). That sample is
+    the discrete dead-time cut (the shifted sequence starts inside the rise, e.g. the feedback
+    Tzy/z1 at -0.086 of its peak), not a feedthrough of the flow: with it kept, the ROMs'
+    ``|T_zy~ W_y|`` miss the full model's ``|T_zw|`` by more (feedback z1 1.21 -> 1.35 %,
+    z2 1.29 -> 1.78 %; docs/identification.md). The whole-record errors the provenance
+    reports (``fit_errors``, up to 3.06 % for that model) are recomputed here."""
+    import importlib.util
+
+    from mackopt.ident import IdentData, identify
+    from mackopt.ident.quality import bilinear_samples_of
+
+    # models/make_mack45.py, under a name apart from problems/make_mack45.py
+    spec = importlib.util.spec_from_file_location("models_make_mack45", MODELS / "make_mack45.py")
+    mk = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mk)
+    rs = RomSet.load(MODELS / f"mack45_{setup}.npz")
+    prov, ident = rs.provenance, rs.meta["identification"]
+    run = ROOT / prov["command"].split()[-1]  # the kept run the set was made from
+    args = mk.parser().parse_args([str(run)])
+    data = IdentData.load(run / "impulse" / f"data-{setup}.npz")
+    res = identify(data, mk.ident_config(args))
+    assert sorted(res.responses) == sorted(prov["era_errors"])
+    for name, (y, k0) in res.responses.items():
+        assert k0 * data.dt == pytest.approx(rs.delays.get(name, 0.0), abs=1e-9), name
+        y = y[k0:]
+        g = bilinear_samples_of(rs.models[name], y.size, data.dt)
+        after = float(np.linalg.norm((y - g)[1:]) / np.linalg.norm(y))
+        whole = float(np.linalg.norm(y - g) / np.linalg.norm(y))
+        assert after == pytest.approx(prov["era_errors"][name], rel=1e-6, abs=1e-9), name
+        at_cap = rs.models[name].nstates == ident["max_order"]
+        assert after <= ident["target_error"] + 1e-9 or at_cap, (name, after)
+        assert whole == pytest.approx(prov["fit_errors"][name], rel=1e-6), name
 
 
 def _rel_h2(G: np.ndarray, T: np.ndarray, om: np.ndarray) -> float:
@@ -71,7 +106,9 @@ def test_full_model_data_match_the_rom_sets():
         assert pos[f"z{i}"] == pytest.approx(z, abs=1e-9)
     assert pos["y_ff"] == pytest.approx(801.2) and pos["y_fb"] == pytest.approx(885.7)
     assert sum(o.startswith("probe") for o in r["outputs"]) == 60
-    # the ROM of T_yu against the data it was identified from (its 2 % H2 fit: 1.6 %)
+    # the ROM of T_yu against the data it was identified from (session 17 data: 2.90 % over
+    # the 270 frequencies, 1.14 % up to F = 0.6; the rest is above the band, where |T_yu|
+    # is small; its time-domain fit: 2.06 %, ERA 1.76 %)
     rs = RomSet.load(MODELS / "mack45_feedback.npz")
     om = r["omegas"]
     T = r["T"][:, r["outputs"].index("y_fb"), r["inputs"].index("u")]
