@@ -84,7 +84,7 @@ from mackopt.flow.mesh import Mesh, MeshConfig, mesh_profile  # noqa: E402
 from mackopt.flow.nfactor import n_factors  # noqa: E402
 from mackopt.flow.ns2d import NSConfig, NSOperator  # noqa: E402
 from mackopt.flow.responses import frequency_response  # noqa: E402
-from mackopt.flow.stations import edge_similarity_delta_star, ns_station_base_flow  # noqa: E402
+from mackopt.flow.stations import ns_station_base_flow  # noqa: E402
 from mackopt.flow.steady import NewtonConfig, lu_factor, solve_base_flow  # noqa: E402
 
 
@@ -143,18 +143,11 @@ def stage_base(op: NSOperator, out: Path, key: dict) -> tuple[np.ndarray, dict]:
     tw = bf.wall_temperature()
     ds = bf.displacement_thickness()
     ds_sim = op.base.delta_star * np.asarray(op.scales.lstar(x))
-    sel = (x >= 300.0) & (x <= op.mesh.config.x_useful)
-    err = ds[sel] / ds_sim[sel] - 1.0
-    err_e = ds[sel] / edge_similarity_delta_star(op, bf.Q)[sel] - 1.0
     summary = {
         "n": op.n, "shape": [op.nx, op.ny], "residual_max": bf.residual_max,
         "history_max_residual": [h.res_max for h in bf.history],
         "lu_nnz": [h.lu_nnz for h in bf.history if h.lu_nnz],
-        "Tw_err_max": float(np.abs(tw[sel] / op.base.Tw_Te - 1.0).max()),
-        "delta_star_err_max": float(err[np.argmax(np.abs(err))]),
-        "delta_star_err_mean": float(err.mean()),
-        "delta_star_err_edge_max": float(err_e[np.argmax(np.abs(err_e))]),
-        "delta_star_err_edge_mean": float(err_e.mean()), "time_s": t, "peak_rss_gib": rss_gib(),
+        **bf.similarity_errors(), "time_s": t, "peak_rss_gib": rss_gib(),
     }  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     np.savez(path, z=bf.z, Q=bf.Q, x=x, y=op.mesh.y, Tw=tw, delta_star=ds,

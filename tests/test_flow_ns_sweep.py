@@ -139,6 +139,7 @@ def test_cli_coarse_base_and_responses(capsys, tmp_path):
     assert main(["flow", "base", "--profile", "coarse", "--out", str(tmp_path), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["residual_max"] <= 1e-11 and doc["Tw_err_max"] < 0.02
+    assert {"Tw_range", "delta_star_err_max", "delta_star_err_edge_mean"} <= doc.keys()
     assert doc["dissipation_of"] == "deviation"  # the NSConfig default, stored with it
     with np.load(tmp_path / "base.npz") as d:
         assert str(d["dissipation_of"]) == "deviation"

@@ -785,7 +785,6 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
         )
         summary.setdefault("dissipation_of", diss)  # base.json of session 16 or later has it
         return op, z, summary
-    from .stations import edge_similarity_delta_star
     from .steady import NewtonConfig, solve_base_flow
 
     t0 = time.perf_counter()
@@ -814,21 +813,13 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
         profile=args.profile, case=args.case, flow_case=op.case.name,
         dissipation_of=op.config.dissipation_of,
     )  # fmt: skip
-    sel = (x >= 300.0) & (x <= op.mesh.config.x_useful)
-    err = ds[sel] / ds_sim[sel] - 1.0
-    err_e = ds[sel] / edge_similarity_delta_star(op, bf.Q)[sel] - 1.0
     summary = {
         "case": args.case, "flow_case": op.case.name, "mach": op.mach, "Re_delta0": op.Re,
         "x0": op.scales.x0, "profile": args.profile, "n": op.n, "shape": [op.nx, op.ny],
         "dissipation": op.config.dissipation, "dissipation_of": op.config.dissipation_of,
         "residual_max": bf.residual_max, "newton_steps": len(bf.history) - 1,
         "history_max_residual": [h.res_max for h in bf.history],
-        "Tw_similarity": op.base.Tw_Te, "Tw_range": [float(tw[sel].min()), float(tw[sel].max())],
-        "Tw_err_max": float(np.abs(tw[sel] / op.base.Tw_Te - 1.0).max()),
-        "delta_star_err_max": float(err[np.argmax(np.abs(err))]),
-        "delta_star_err_mean": float(err.mean()),
-        "delta_star_err_edge_max": float(err_e[np.argmax(np.abs(err_e))]),
-        "delta_star_err_edge_mean": float(err_e.mean()),
+        "Tw_similarity": op.base.Tw_Te, **bf.similarity_errors(),
         "time_s": time.perf_counter() - t0, "files": ["base.npz", "base.json", "base_flow.png"],
     }  # fmt: skip
     (out / "base.json").write_text(json.dumps(summary, indent=1))

@@ -17,7 +17,15 @@ from .linsolve import ORDERINGS, factor_nnz
 from .linsolve import lu_factor as _lu_factor
 from .ns2d import NSOperator
 
-__all__ = ["NewtonConfig", "NewtonStep", "BaseFlow", "solve_base_flow", "lu_factor", "ORDERINGS"]
+__all__ = [
+    "NewtonConfig",
+    "NewtonStep",
+    "BaseFlow",
+    "solve_base_flow",
+    "similarity_errors",
+    "lu_factor",
+    "ORDERINGS",
+]
 
 
 def lu_factor(
@@ -101,6 +109,10 @@ class BaseFlow:
         and ``rho_e u_e`` taken there; cubic-spline quadrature of the grid profile."""
         return displacement_thickness(self.operator, self.Q, y_edge)
 
+    def similarity_errors(self, x_min: float = 300.0) -> dict[str, float | list[float]]:
+        """Issue 5's base-flow check: see :func:`similarity_errors`."""
+        return similarity_errors(self.operator, self.Q, x_min)
+
 
 def displacement_thickness(op: NSOperator, Q: np.ndarray, y_edge=None) -> np.ndarray:
     """See :meth:`BaseFlow.displacement_thickness`."""
@@ -119,6 +131,41 @@ def displacement_thickness(op: NSOperator, Q: np.ndarray, y_edge=None) -> np.nda
         me = float(np.interp(ye, y, m[i]))
         out[i] = CubicSpline(y[:j], 1.0 - m[i, :j] / me).integrate(0.0, ye)
     return out
+
+
+def similarity_errors(
+    op: NSOperator, Q: np.ndarray, x_min: float = 300.0
+) -> dict[str, float | list[float]]:
+    """A state ``Q`` (nx, ny, 4) against the similarity solution of its case, over
+    ``x_min <= x <= x_useful`` [delta0*, from the inlet] (away from the inlet, as issue 5 asks):
+
+    * ``Tw_range`` (``T_w/T_inf``, min and max) and ``Tw_err_max``: largest
+      ``abs(T_w/T_w,sim - 1)`` (adiabatic ``T_w,sim/T_e``, VALIDATION.md section 2);
+    * ``delta_star_err_max`` / ``_mean``: ``delta*/delta*_sim - 1`` (signed value of the
+      largest magnitude, and the mean) against the free-stream similarity layer
+      ``(delta*/L*) L*(x)``;
+    * ``delta_star_err_edge_max`` / ``_mean``: the same against the similarity layer of the
+      local edge state (:func:`mackopt.flow.stations.edge_similarity_delta_star`).
+
+    delta* as :meth:`BaseFlow.displacement_thickness` (edge at 3 similarity delta99)."""
+    from .stations import edge_similarity_delta_star
+
+    x = op.mesh.x
+    sel = (x >= x_min) & (x <= op.mesh.config.x_useful)
+    if not np.any(sel):
+        raise FlowError(f"no grid column in [{x_min}, {op.mesh.config.x_useful}] delta0*")
+    tw = np.real(op.primitives(np.real(Q))["T"][:, 0])[sel]
+    ds = displacement_thickness(op, Q)[sel]
+    err = ds / (op.base.delta_star * np.asarray(op.scales.lstar(x)))[sel] - 1.0
+    err_e = ds / edge_similarity_delta_star(op, np.real(Q))[sel] - 1.0
+    return {
+        "Tw_range": [float(tw.min()), float(tw.max())],
+        "Tw_err_max": float(np.abs(tw / op.base.Tw_Te - 1.0).max()),
+        "delta_star_err_max": float(err[np.argmax(np.abs(err))]),
+        "delta_star_err_mean": float(err.mean()),
+        "delta_star_err_edge_max": float(err_e[np.argmax(np.abs(err_e))]),
+        "delta_star_err_edge_mean": float(err_e.mean()),
+    }
 
 
 def solve_base_flow(
