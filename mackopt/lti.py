@@ -25,7 +25,13 @@ __all__ = [
     "h2_norm",
     "h2_norms_per_output",
     "hinf_norm",
+    "PBH_RTOL",
+    "uncontrollable_unstable_modes",
 ]
+
+#: relative PBH tolerance: a mode ``lambda`` is uncontrollable when
+#: ``sigma_min([A - lambda I, B]) < PBH_RTOL * max(1, ||[A, B]||)`` on the balanced realization
+PBH_RTOL = 1e-8
 
 
 def ss_matrices(sys) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -141,3 +147,28 @@ def hinf_norm(sys: control.StateSpace) -> tuple[float, float]:
         return float(np.linalg.norm(D, 2)), 0.0
     g, f = control.linfnorm(control.ss(A, B, C, D))
     return float(g), float(f)
+
+
+def uncontrollable_unstable_modes(A: np.ndarray, B: np.ndarray) -> list[complex]:
+    """Eigenvalues of ``A`` with ``Re >= 0`` that are not controllable from ``B`` (PBH test on
+    the balanced realization with unit-norm columns of ``B``, tolerance :data:`PBH_RTOL`):
+    empty when ``(A, B)`` is stabilizable. Apply to ``(A', C')`` for detectability."""
+    A, B = np.atleast_2d(np.asarray(A, float)), np.atleast_2d(np.asarray(B, float))
+    n = A.shape[0]
+    if n == 0:
+        return []
+    Ab, (scale, _) = sla.matrix_balance(A, permute=False, separate=True)
+    Bb = B / scale[:, None]
+    norms = np.linalg.norm(Bb, axis=0)
+    Bb = Bb / np.where(norms > 0, norms, 1.0)
+    M = np.hstack([Ab, Bb]).astype(complex)
+    tol = PBH_RTOL * max(1.0, np.linalg.norm(M, 2))
+    out = []
+    for lam in np.linalg.eigvals(A):
+        if lam.real < 0:
+            continue
+        S = M.copy()
+        S[:, :n] -= lam * np.eye(n)
+        if np.linalg.svd(S, compute_uv=False)[n - 1] < tol:
+            out.append(complex(lam))
+    return out

@@ -331,6 +331,8 @@ def test_progress_line_names_a_run_away_controller_pole():
     }
     line = _format_line(rec, 4, 8)
     assert "NOT verified (Maximum_Iterations_Exceeded)" in line
-    assert "controller_max_frequency" in line
+    assert "controller_poles" in line
     rec["notes"] = []
-    assert "controller_max_frequency" not in _format_line(rec, 4, 8)
+    assert "controller_poles" not in _format_line(rec, 4, 8)
+    rec["ran_away"] = True  # records that carry the flag
+    assert "ran away" in _format_line(rec, 4, 8)

@@ -150,7 +150,10 @@ def test_stalled_tracked_round_with_a_verified_iterate_is_reseeded_and_converges
     peaks, instead of falling back to grid refinement; it then converges to the optimum
     the same start reaches with the default iteration limit."""
     prob = _tracked_problem()
-    base = dataclasses.replace(prob.options, grid_points=30, hinf_rtol=1e-4)
+    # without the guard and the rescaled re-solves, which let this round converge
+    base = dataclasses.replace(
+        prob.options, grid_points=30, hinf_rtol=1e-4, stability_guard=False, rescale_rounds=0
+    )
     short = SynthesisSolver(
         dataclasses.replace(prob, options=dataclasses.replace(base, max_iter=30))
     )

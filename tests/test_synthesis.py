@@ -449,7 +449,7 @@ def test_divergence_watch_runaway_stop_waits_for_a_feasible_iterate():
 
 def test_runaway_controller_pole_is_diagnosed():
     """A stalled solve whose controller pole has run far above the plant band gets a
-    diagnosis that names the bound to set (controller_max_frequency)."""
+    diagnosis that names the bound to set (a controller_poles requirement)."""
     plant = romset_plant(small_noise_amplifier())
     st = ControllerStructure("tridiagonal", 2, 1, 1, True)
     solver = SynthesisSolver(SynthesisProblem(plant, st, [Requirement("h2", "z1")]))
@@ -458,7 +458,7 @@ def test_runaway_controller_pole_is_diagnosed():
     fast = control.ss(np.diag([-0.5 * hi, -30 * hi]), np.ones((2, 1)), np.ones((1, 2)), 0)
     assert solver._runaway(slow) is None
     msg = solver._runaway(fast)
-    assert msg is not None and "controller_max_frequency" in msg
+    assert msg is not None and "controller_poles" in msg and "max_frequency" in msg
 
 
 @pytest.mark.parametrize("flag", [False, True])

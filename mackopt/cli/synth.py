@@ -141,6 +141,7 @@ def _synth(args: argparse.Namespace) -> int:
             "succeeded": s["succeeded"],
             "verified": s["verified"],
             "errors": s["errors"],
+            "ran_away": s.get("ran_away", 0),
             "resumed": s["resumed"],
             "wall_time_s": s["wall_time_s"],
             "seed": seed,
@@ -176,6 +177,7 @@ def _summary_text(pf: Any, result: Any, out: Path) -> str:
     lines = [
         f"problem {prob.name} ({pf.path})",
         f"  {s['starts']} starts: {s['succeeded']} succeeded, {s['verified']} verified, "
+        f"{s.get('ran_away', 0)} ran away, "
         f"{s['errors']} errors ({s['resumed']} resumed) in {s['wall_time_s']:.1f} s "
         f"[{s['backend']}]",
         f"  results in {out}/",
@@ -192,6 +194,13 @@ def _summary_text(pf: Any, result: Any, out: Path) -> str:
         value = best.get("constraints", {}).get(r.name, norms.get(r.name, "?"))
         bound = f"< {_fmt(r.bound)}" if r.role == "constraint" else f"weight {_fmt(r.weight)}"
         lines.append(f"  {r.name:<{width}}  {r.kind:<4}  {r.role:<10}  {_fmt(value):>10}  {bound}")
+    sat = (best.get("verification") or {}).get("satisfied", {})
+    for r in prob.pole_requirements:
+        region = ", ".join(f"{k} {v:g}" for k, v in r.regions())
+        met = "met" if sat.get(r.name) else "NOT met"
+        lines.append(
+            f"  {r.name}: {r.kind} in {region}: {met} (violation {_fmt(norms.get(r.name))})"
+        )
     c = best.get("controller")
     if c:
         st = prob.structure

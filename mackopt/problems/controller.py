@@ -20,6 +20,7 @@ from mackopt.problems.schema import (
     CONTROLLER_KEYS,
     DEFAULT_STARTS,
     INITIAL_KEYS,
+    POLE_REQUIREMENT_KEYS,
     REQUIREMENT_KEYS,
     STARTS_KEYS,
     ParseContext,
@@ -36,8 +37,9 @@ from mackopt.problems.schema import (
     type_name,
 )
 from mackopt.synthesis.plant import LFTPlant
+from mackopt.synthesis.regions import POLE_KINDS, PoleRequirement
 from mackopt.synthesis.requirements import Requirement, SolverOptions
-from mackopt.synthesis.structures import STRUCTURES, ControllerStructure
+from mackopt.synthesis.structures import MAX_ORDER, STRUCTURES, ControllerStructure
 
 __all__ = [
     "RunSettings",
@@ -85,6 +87,12 @@ def parse_structure(
         raise ctx.error(f"{where}.order", f"required key missing for a {kind} controller")
     elif order < 1:
         raise ctx.error(f"{where}.order", f"a {kind} controller needs order >= 1, got {order}")
+    elif order > MAX_ORDER:
+        raise ctx.error(
+            f"{where}.order",
+            f"is {order}; orders above {MAX_ORDER} are not supported (reduce the plant or the "
+            "order)",
+        )
     proper_default = kind not in fixed
     strictly_proper = get_bool(ctx, t, "strictly_proper", where, proper_default)
     if kind in fixed and strictly_proper:
@@ -109,7 +117,36 @@ def parse_structure(
     return s, stable
 
 
-def parse_requirements(ctx: ParseContext, data: Mapping, plant: LFTPlant) -> list[Requirement]:
+def parse_pole_requirement(ctx: ParseContext, t: Mapping, where: str, kind: str) -> PoleRequirement:
+    """A ``kind = "poles"`` or ``"controller_poles"`` block (rad/s; damping ratio)."""
+    ctx.check_keys(t, POLE_REQUIREMENT_KEYS, where)
+    vals = {}
+    for key in ("min_decay", "min_damping", "max_frequency"):
+        v = get_float(ctx, t, key, where, None)
+        if v is None:
+            continue
+        if key == "max_frequency" and v <= 0:
+            raise ctx.error(f"{where}.{key}", f"must be positive (rad/s), got {v}")
+        if key != "max_frequency" and v < 0:
+            raise ctx.error(f"{where}.{key}", f"must be >= 0, got {v}")
+        if key == "min_damping" and v >= 1:
+            raise ctx.error(f"{where}.{key}", f"must be < 1 (a damping ratio), got {v}")
+        vals[key] = v
+    if not vals:
+        raise ctx.error(
+            where, f"a {kind} requirement needs min_decay, min_damping or max_frequency"
+        )
+    try:
+        return PoleRequirement(kind=kind, name=get_str(ctx, t, "name", where, ""), **vals)
+    except RequirementError as exc:
+        raise ctx.error(where, str(exc)) from None
+
+
+def parse_requirements(
+    ctx: ParseContext, data: Mapping, plant: LFTPlant, order: int | None = None
+) -> list[Requirement | PoleRequirement]:
+    """The ``[[requirement]]`` blocks: norm requirements and pole regions (``order``: the
+    controller's, to refuse ``controller_poles`` of a static controller)."""
     if "requirement" not in data:
         raise ctx.error("[[requirement]]", "at least one [[requirement]] block is needed")
     blocks = data["requirement"]
@@ -119,15 +156,35 @@ def parse_requirements(ctx: ParseContext, data: Mapping, plant: LFTPlant) -> lis
         )
     if not isinstance(blocks, list) or not blocks:
         raise ctx.error("[[requirement]]", "at least one [[requirement]] block is needed")
-    reqs: list[Requirement] = []
+    reqs: list[Requirement | PoleRequirement] = []
     names: dict[str, int] = {}
     for i, t in enumerate(blocks):
         where = f"[[requirement]][{i}]"
         t = ctx.table(t, where)
-        ctx.check_keys(t, REQUIREMENT_KEYS, where)
-        kind = get_str(ctx, t, "kind", where, None, choices=("h2", "hinf"))
+        kind = get_str(ctx, t, "kind", where, None, choices=("h2", "hinf", *POLE_KINDS))
         if kind is None:
-            raise ctx.error(f"{where}.kind", "required key missing ('h2' or 'hinf')")
+            raise ctx.error(
+                f"{where}.kind",
+                "required key missing ('h2', 'hinf', 'poles' or 'controller_poles')",
+            )
+        if kind in POLE_KINDS:
+            if kind == "controller_poles" and order == 0:
+                raise ctx.error(
+                    f"{where}.kind",
+                    "a static controller has no poles (controller_poles needs "
+                    "[controller].order >= 1)",
+                )
+            pr = parse_pole_requirement(ctx, t, where, kind)
+            if pr.name in names:
+                raise ctx.error(
+                    f"{where}.name",
+                    f"requirement name {pr.name!r} is already used by "
+                    f"[[requirement]][{names[pr.name]}]; give the requirements distinct names",
+                )
+            names[pr.name] = i
+            reqs.append(pr)
+            continue
+        ctx.check_keys(t, REQUIREMENT_KEYS, where)
         channel = get_str(ctx, t, "channel", where)
         if channel is None:
             raise ctx.error(f"{where}.channel", "required key missing")

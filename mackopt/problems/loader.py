@@ -96,8 +96,11 @@ def parse_problem(
     name = get_str(ctx, meta, "name", "[problem]", stem)
     description = get_str(ctx, meta, "description", "[problem]", "")
     plant = parse_plant(ctx, data)
+    defects = plant.stabilizability_defects()
+    if defects:
+        raise ctx.error("[plant]", "no controller can stabilize this plant: " + "; ".join(defects))
     structure, stable = parse_structure(ctx, data, plant)
-    reqs = parse_requirements(ctx, data, plant)
+    reqs = parse_requirements(ctx, data, plant, structure.order)
     obj = ctx.table(data.get("objective", {}), "[objective]")
     ctx.check_keys(obj, OBJECTIVE_KEYS, "[objective]")
     combine = get_str(ctx, obj, "combine", "[objective]", "max", choices=("max", "sum"))

@@ -96,6 +96,9 @@ REQUIREMENT_KEYS = (
     "name",
 )
 
+#: keys of a pole-region requirement (kind "poles" or "controller_poles")
+POLE_REQUIREMENT_KEYS = ("kind", "name", "min_decay", "min_damping", "max_frequency")
+
 
 OBJECTIVE_KEYS = ("combine",)
 

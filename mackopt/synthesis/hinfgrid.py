@@ -61,8 +61,26 @@ def frequency_grid(problem: SynthesisProblem, n: int | None = None) -> np.ndarra
             parts.append(wn[keep.astype(int)])
     else:
         parts = [np.geomspace(lo, hi, n - 1)]
-    grid = np.unique(np.concatenate(parts))
-    return np.concatenate([[0.0], grid])
+    grid = np.concatenate([[0.0], np.unique(np.concatenate(parts))])
+    return off_axis_poles(problem, grid)
+
+
+def off_axis_poles(problem: SynthesisProblem, omega: np.ndarray) -> np.ndarray:
+    """``omega`` (rad/s) with the frequencies of the plant's poles on the imaginary axis
+    moved off them by 1e-6 (relative; absolute 1e-6 x the plant's spectral radius at 0):
+    the plant's response is infinite there (COMPleib AC1: an integrator), the loop's is not."""
+    omega = np.array(omega, float)
+    A = problem.plant.A
+    if not A.size or not omega.size:
+        return omega
+    ev = np.linalg.eigvals(A)
+    scale = max(1.0, float(np.max(np.abs(ev))))
+    axis = np.abs(ev[np.abs(ev.real) <= 1e-9 * scale].imag)
+    for w0 in axis:
+        tol = 1e-6 * max(w0, 1e-6 * scale)
+        hit = np.abs(omega - w0) <= tol
+        omega[hit] = w0 + 2 * tol
+    return omega
 
 
 class HinfBlock:
@@ -421,8 +439,11 @@ class PeakTrack:
 
 
 def lft_response_sx(P11: CMat, P12: CMat, P21: CMat, P22: CMat, Kjw: CMat) -> CMat:
-    """Closed-loop response P11 + P12 K (I - P22 K)^-1 P21 (positive feedback u = K y)."""
-    ny = P22.shape[0]
+    """Closed-loop response P11 + P12 K (I - P22 K)^-1 P21 (positive feedback u = K y),
+    through the smaller of the two loop inverses (K (I - P22 K)^-1 = (I - K P22)^-1 K)."""
+    ny, nu = P22.shape
+    if nu < ny:
+        return P11 + (P12 @ (CMat.eye(nu) - Kjw @ P22).solve(Kjw)) @ P21
     return P11 + P12 @ (Kjw @ (CMat.eye(ny) - P22 @ Kjw).solve(P21))
 
 

@@ -145,6 +145,11 @@ def problem_fingerprint(problem: SynthesisProblem) -> str:
         ],
         "combine": problem.combine,
         "controller_stable": problem.controller_stable,
+        **(
+            {"pole_requirements": [r.to_dict() for r in problem.pole_requirements]}
+            if problem.pole_requirements
+            else {}
+        ),
         "options": opts,
     }
     text = json.dumps(desc, sort_keys=True, default=repr)
@@ -348,12 +353,15 @@ def _format_line(rec: dict, done: int, total: int) -> str:
         if status:
             text += f" ({status})"
     if ran_away(rec):
-        text += " [controller pole ran away: see controller_max_frequency]"
+        text += " [ran away: a controller pole left the band; bound it with controller_poles]"
     return head + text + tail
 
 
 def ran_away(rec: dict) -> bool:
-    """A start's record carries the run-away-pole diagnosis (``SynthesisSolver._runaway``)."""
+    """A start's record is a run-away (``StartResult.ran_away``; in records written without
+    that field, the run-away-pole note of ``SynthesisSolver._runaway``)."""
+    if "ran_away" in rec:
+        return bool(rec["ran_away"])
     return any("controller pole magnitude" in str(n) for n in rec.get("notes") or [])
 
 
@@ -763,6 +771,7 @@ def run_batch(
         "succeeded": sum(1 for r in recs if r.get("status") == "ok"),
         "verified": n_verified,
         "errors": sum(1 for r in recs if r.get("status") == "error"),
+        "ran_away": sum(1 for r in recs if ran_away(r)),
         "resumed": n_resumed,
         "ran": len(sink.ran_records),
         "wall_time_s": wall,

@@ -35,11 +35,12 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from mackopt.errors import SolveError, StructureError
-from mackopt.lti import hinf_norm
+from mackopt.lti import hinf_norm, stable_poles
 from mackopt.synthesis._worker import INITIAL_KEPT
 from mackopt.synthesis.cplx import CMat
 from mackopt.synthesis.eliminated import EliminatedH2, H2Callback
 from mackopt.synthesis.gramian import GramianH2
+from mackopt.synthesis.guard import StabilityGuard
 from mackopt.synthesis.hinfgrid import (
     GridCall,
     HinfBlock,
@@ -50,15 +51,18 @@ from mackopt.synthesis.hinfgrid import (
     hermitian_entries,
     lft_response_sx,
     local_derivatives,
+    off_axis_poles,
     peak_cluster,
 )
 from mackopt.synthesis.monitor import DivergenceWatch
 from mackopt.synthesis.peaks import ModalResponse, local_peaks
+from mackopt.synthesis.plant import resonant_band
+from mackopt.synthesis.regions import PoleRequirement, RegionCertificate, certificates
 from mackopt.synthesis.requirements import Requirement, SynthesisProblem
 from mackopt.synthesis.solution import StartResult, reported_iterate
 from mackopt.synthesis.stabilize import Stabilizer, observer_controller
 from mackopt.synthesis.transcription import NLPLayout, closed_loop_sx, modal_plant
-from mackopt.synthesis.verify import Verification, verify
+from mackopt.synthesis.verify import Verification, requirement_norm, verify
 from mackopt.synthesis.weighting import weighted_channel_plant
 
 __all__ = [
@@ -111,13 +115,16 @@ class SynthesisSolver:
 
         mx_terms_h2 = self._add_h2(nl, (Ak, Bk, Ck, Dk), objective, tau is not None)
         grid_specs = self._add_hinf_grid(nl, objective)
+        self._grid_specs = grid_specs
         self._add_tracks(nl, grid_specs)
         self._add_controller_certificate(nl, Ak)
         self._add_pole_disk(nl, Ak, disk)
+        self._add_regions(nl, (Ak, Bk, Ck, Dk))
         if tau is not None:
             f = tau
         else:
             f = ca.sum1(ca.vertcat(*f_terms)) if f_terms else ca.SX(0)
+        self._add_guard((Ak, Bk, Ck, Dk))
         self._finish(nl, f, mx_terms_h2)
         self._tau = tau is not None
         self.build_time_s = time.perf_counter() - t0
@@ -177,8 +184,15 @@ class SynthesisSolver:
         problem, opts, s = self.problem, self.problem.options, self.structure
         self.grid = frequency_grid(problem)
         n_hinf = sum(1 for r in problem.requirements if r.kind == "hinf")
+        # the guard's refinement slots: only where it checks exact norms (H-inf objectives)
+        n_hobj = any(r.kind == "hinf" and r.role == "objective" for r in problem.requirements)
         # reserved slots: 5 per refinement round, 3 per local peak (4 at most) per restart
-        n_extra = (max(opts.adaptive_rounds, 0) * 5 + max(opts.restarts, 0) * 12) * n_hinf
+        # and 3 per missed peak (2 at most) per round continued by the guard
+        n_extra = (
+            max(opts.adaptive_rounds, 0) * 5
+            + max(opts.restarts, 0) * 12
+            + (max(opts.guard_rounds, 0) * 6 if opts.stability_guard and n_hobj else 0)
+        ) * n_hinf
         self.n_base = self.grid.size
         self.nslots = self.n_base + n_extra
         self.omega_par = ca.SX.sym("omega", self.nslots)
@@ -305,6 +319,64 @@ class SynthesisSolver:
         nl.add_g(ca.vertcat(*[R[i, j] for (i, j) in ltri]) / rho**2, 0.0, 0.0)
         self._disk = (ltri, rho)
 
+    def _add_regions(self, nl: NLPLayout, K: tuple) -> None:
+        """Pole-region requirements (:mod:`.regions`): one certificate per region, on the
+        controller's ``Ak`` or on the closed loop's ``A``."""
+        problem, s = self.problem, self.structure
+        self._regions: list[tuple[PoleRequirement, RegionCertificate]] = []
+        if not problem.pole_requirements:
+            return
+        dk_zero = s.strictly_proper and s.kind != "pid"
+        Acl = closed_loop_sx(problem.plant, *K, dk_zero)[0]
+        A = problem.plant.A
+        scale = float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 1.0
+        scale = max(scale, 1e-6)
+        for req in problem.pole_requirements:
+            M = K[0] if req.kind == "controller_poles" else Acl
+            for cert in certificates(req, ca.densify(M), scale):
+                nl.add_x(cert.unknowns, -np.inf, np.inf)
+                nl.add_p(cert.params)
+                nl.add_g(cert.residual, 0.0, 0.0)
+                self._regions.append((req, cert))
+
+    def _add_guard(self, K: tuple) -> None:
+        """The stability guard (:mod:`.guard`): the objective is NaN at controllers that do
+        not stabilize the loop with the margins, so that IPOPT's line search stays in the
+        stabilizing set."""
+        problem, opts, s = self.problem, self.problem.options, self.structure
+        self._guard = None
+        if not opts.stability_guard:
+            return
+        dk_zero = s.strictly_proper and s.kind != "pid"
+        A = closed_loop_sx(problem.plant, *K, dk_zero)[0]
+        acl = ca.Function("acl", [self.theta], [ca.densify(A), ca.densify(K[0])])
+        # the controller's own stability is a constraint of the NLP (bounds or a Lyapunov
+        # certificate), which IPOPT may violate on its way: the guard leaves it to them (on
+        # the paper's Fb6z problem, guarding it too sent a start to a worse optimum)
+        cm = None
+        norms = [self._exact_norm(r) for r, _b, g in self._hinf if g is not None]
+        self._guard = StabilityGuard(
+            "guard", acl, opts.stability_margin, cm, norms, opts.guard_gap_factor
+        )
+
+    def _exact_norm(self, r: Requirement):
+        """``theta -> (exact norm, peak frequency)`` of requirement ``r``."""
+        problem = self.problem
+
+        def norm(theta: np.ndarray) -> tuple[float, float]:
+            return requirement_norm(problem, r, self.controller(theta))
+
+        return norm
+
+    def _guard_input(self, xv: ca.MX, pm: ca.MX) -> ca.MX:
+        """The guard's input at the NLP point: theta and the squared level of each gridded
+        H-infinity objective (its epigraph unknown times its scale)."""
+        parts = [xv[: self.structure.n_params]]
+        for _blk, _d, g_off, gsc_off, _bound in self._grid_specs:
+            if g_off is not None:
+                parts.append(xv[g_off] * pm[gsc_off])
+        return ca.vertcat(*parts)
+
     def _finish(self, nl: NLPLayout, f: ca.SX, mx_terms_h2) -> None:
         """The compact graph (the SX part as one function, each grid block a mapped
         function), the NLP's bounds and IPOPT's options; builds the base solver."""
@@ -323,6 +395,8 @@ class SynthesisSolver:
             ``record``: the layout of the full NLP (offsets of the MX terms are kept);
             ``pieces``: filled with (mapped term or None, its rows) in the order of g."""
             fv, gv = fsx(xv, pm)
+            if self._guard is not None:
+                fv = fv + self._guard(self._guard_input(xv, pm))
             gl, lo_l, hi_l = [gv], list(lbg), list(ubg)
             parts: list = [(None, gv)]
             if mx_terms_h2 is not None:
@@ -543,7 +617,8 @@ class SynthesisSolver:
             f"controller pole magnitude {rho:.3g} rad/s > {self.RUNAWAY_FACTOR:g} x the plant "
             f"band ({self.plant_band()[1]:.3g} rad/s): the optimum is approached with an "
             "unbounded controller pole (a strictly proper controller approximating a "
-            "feedthrough?); set [solver] controller_max_frequency to bound it"
+            'feedthrough?); bound it with a [[requirement]] of kind "controller_poles" and '
+            "max_frequency"
         )
 
     def plant_band(self) -> tuple[float, float]:
@@ -554,13 +629,7 @@ class SynthesisSolver:
         return self._band
 
     def _plant_band(self) -> tuple[float, float]:
-        A = self.problem.plant.A
-        ev = np.linalg.eigvals(A) if A.size else np.array([-1.0])
-        mag = np.abs(ev)
-        ok = mag > 0
-        res = ok & (-ev.real < 0.7 * mag)
-        sel = mag[res] if np.any(res) else (mag[ok] if np.any(ok) else np.array([1.0]))
-        return float(np.percentile(sel, 10)), float(np.percentile(sel, 90))
+        return resonant_band(self.problem.plant.A)
 
     def _gain_scale(self) -> float:
         p = self.problem.plant
@@ -642,16 +711,16 @@ class SynthesisSolver:
         )
 
     def _acceptable(self, theta: np.ndarray) -> bool:
+        """The loop of ``theta`` is stable with the margins, by the test of the verification
+        (:func:`mackopt.lti.stable_poles`: poles within rounding of the axis are not stable)."""
         K = self.controller(theta)
-        cl = self.problem.plant.closed_loop(K)
-        A = np.asarray(cl.A)
-        if A.size and np.max(np.linalg.eigvals(A).real) >= -self.problem.options.stability_margin:
+        A = np.asarray(self.problem.plant.closed_loop(K).A)
+        opts = self.problem.options
+        if A.size and not stable_poles(np.linalg.eigvals(A), opts.stability_margin)[0]:
             return False
-        if self.problem.controller_stable and np.asarray(K.A).size:
-            if (
-                np.max(np.linalg.eigvals(np.asarray(K.A)).real)
-                >= -self.problem.options.controller_margin
-            ):
+        Ak = np.asarray(K.A)
+        if self.problem.controller_stable and Ak.size:
+            if not stable_poles(np.linalg.eigvals(Ak), opts.controller_margin)[0]:
                 return False
         return True
 
@@ -963,6 +1032,13 @@ class SynthesisSolver:
             Mq = np.linalg.qr((V * np.sqrt(np.maximum(ev, 0.0))).T)[1].T
             x_parts.append(np.array([Lq[i, j] for i, j in ltri]))
             x_parts.append(np.array([Mq[i, j] for i, j in ltri]))
+        if self._regions:
+            Acl = np.asarray(prob.plant.closed_loop(K).A)
+            for req, cert in self._regions:
+                xv, d = cert.warm(np.asarray(K.A) if req.kind == "controller_poles" else Acl)
+                x_parts.append(xv)
+                p_parts.append(d)
+                scaling.append(True)
         self._p_scaling = np.concatenate(
             [np.full(np.size(v), f) for v, f in zip(p_parts, scaling, strict=True)]
         )
@@ -997,7 +1073,7 @@ class SynthesisSolver:
         ``extra``, and the unused reserved slots (left out of the NLP variants that do not
         need them; in the full NLP they repeat the last base frequency)."""
         base = self.grid if base is None else np.asarray(base, float)
-        slots = np.concatenate([base, np.asarray(list(extra), float)])
+        slots = off_axis_poles(self.problem, np.concatenate([base, np.asarray(list(extra), float)]))
         if slots.size < self.nslots:
             slots = np.concatenate([slots, np.full(self.nslots - slots.size, base[-1])])
         return slots
@@ -1020,6 +1096,29 @@ class SynthesisSolver:
             tr.req.name: p[tr.p_off : tr.p_off + tr.n] * x[tr.x_off : tr.x_off + tr.n]
             for tr in self._tracks
         }
+
+    def _missed_peaks(self, known: np.ndarray) -> list[float]:
+        """Grid points (rad/s) at the exact peaks that the guard found above their levels
+        in the last solve, not yet on the grid: per requirement, the 2 most recent distinct
+        ones, 3 points each."""
+        if self._guard is None or not self._guard.gaps:
+            return []
+        out: list[float] = []
+        for ws in self._guard.gaps.values():
+            picked: list[float] = []
+            for w in reversed(ws):
+                if all(abs(w - v) > 1e-3 * max(w, 1e-300) for v in picked):
+                    picked.append(w)
+                if len(picked) == 2:
+                    break
+            for w in picked:
+                pts = [0.0] if w == 0 else [w * (1 - 1e-3), w, w * (1 + 1e-3)]
+                out += [
+                    v
+                    for v in pts
+                    if known.size == 0 or np.min(np.abs(known - v)) > 1e-9 * max(v, 1e-300)
+                ]
+        return out
 
     def _reset_tracks(self, x, lam_x, lam_g) -> tuple[np.ndarray, ...]:
         """A warm-start point with the tracked slots reset (r = 1, zero multipliers)."""
@@ -1063,8 +1162,11 @@ class SynthesisSolver:
         polished = False  # a run-away stall got its tracked re-solve
         polishing = False  # this solve is that re-solve: it stops once verified
         reseeded = 0  # tracked rounds continued with fresh tracks after a stall
+        guarded = 0  # rounds continued with the peaks the guard found missing
+        rescaled = 0  # cold re-solves from a verified iterate far below the start's level
+        ver0 = verify(prob, self.controller(theta))
+        start_objective = initial_objective = ver0.objective
         if keep_initial:  # a verified user-given controller is the first candidate
-            ver0 = verify(prob, self.controller(theta))
             if ver0.verified:
                 best = (theta.copy(), ver0, INITIAL_KEPT)
         while True:
@@ -1085,6 +1187,8 @@ class SynthesisSolver:
                 args.update(x0=xw, lam_x0=lxw, lam_g0=lgw)
             # the reserved slots join the NLP once refinement frequencies or tracks exist
             full = bool(extra) or any(tracks.values())
+            if self._guard is not None:
+                self._guard.reset()
             sol, st = self._call(any(tracks.values()), cold, args, full, polishing)
             sol["p"] = p
             polishing = False
@@ -1138,6 +1242,35 @@ class SynthesisSolver:
             converged = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
             if ver.verified and (best is None or ver.objective < best[1].objective):
                 best = (theta.copy(), ver, status)
+            if (
+                status.startswith("Diverged")
+                and rescaled < opts.rescale_rounds
+                and ver.verified
+                and ver.objective < 0.5 * start_objective
+                and self._runaway(K) is None
+            ):
+                # the objective fell by more than half during a solve that the divergence
+                # watch stopped: the scalings of the solve (levels, rows, multipliers) belong
+                # to the start point, and IPOPT fails on their conditioning (on COMPleib
+                # AC15, order 0, a level 2e4 times below its scale and multipliers above
+                # 1e7); the start goes on cold from the verified iterate with scalings of
+                # its own
+                rescaled += 1
+                history[-1]["rescale"] = "cold re-solve from the verified iterate"
+                start_objective = ver.objective
+                tracks = {}
+                cold = True
+                continue
+            missed = self._missed_peaks(np.concatenate([base, extra]))
+            if missed and guarded < opts.guard_rounds and ver.closed_loop_stable:
+                # the guard stopped steps into a gap of the grid: the missed peaks join the
+                # grid and the solve goes on warm from where it was
+                guarded += 1
+                extra += missed[: self.nslots - self.n_base - len(extra)]
+                history[-1]["guard"] = [float(w) for w in missed]
+                tracks = {}
+                cold = False
+                continue
             runaway = None if converged else self._runaway(K)
             if converged:
                 last_ok = (theta.copy(), sol)
@@ -1211,6 +1344,7 @@ class SynthesisSolver:
                 extra = self._with_peak_clusters(K, extra)
                 tracks = {}
                 theta = np.asarray(theta0, float)
+                start_objective = initial_objective
                 restarts += 1
                 cold = True
                 continue
@@ -1238,6 +1372,12 @@ class SynthesisSolver:
         constraints = {
             r.name: ver.norms[r.name] for r in prob.requirements if r.role == "constraint"
         }
+        # run away: diagnosed on a stalled solve, or a solve that stopped on its objective
+        # change with the pole already out of the band
+        final = self._runaway(self.controller(theta))
+        if final is not None and final not in notes:
+            notes.append(final)
+        ran_away = final is not None or any("diagnosis" in h for h in history)
         return StartResult(
             theta=theta,
             controller=self.controller(theta),
@@ -1253,4 +1393,5 @@ class SynthesisSolver:
             nlp_objective=fval,
             history=history,
             notes=notes,
+            ran_away=ran_away,
         )

@@ -18,6 +18,7 @@ indices. Channel ``"P"`` (all of ``w`` to all of ``z``) always exists.
 
 from __future__ import annotations
 
+import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,13 +28,14 @@ import numpy as np
 
 from mackopt.errors import PlantError
 from mackopt.formats.romset import RomSet
-from mackopt.lti import ss_matrices
+from mackopt.lti import ss_matrices, uncontrollable_unstable_modes
 
 __all__ = [
     "Channel",
     "LFTPlant",
     "noise_amplifier_plant",
     "romset_plant",
+    "resonant_band",
     "PlantError",
 ]
 
@@ -266,6 +268,18 @@ class LFTPlant:
             "P22": out[:, nz:, nw:],
         }
 
+    def stabilizability_defects(self) -> list[str]:
+        """Why no controller ``u = K y`` can stabilize this plant: its unstable modes (or modes
+        on the imaginary axis) that u cannot reach or y cannot see (PBH tests,
+        :func:`mackopt.lti.uncontrollable_unstable_modes`); empty when stabilizable and
+        detectable."""
+        out = []
+        for lam in uncontrollable_unstable_modes(self.A, self.B2):
+            out.append(f"the mode s = {lam:.6g} is not controllable from u (not stabilizable)")
+        for lam in uncontrollable_unstable_modes(self.A.T, self.C2.T):
+            out.append(f"the mode s = {lam:.6g} is not observable from y (not detectable)")
+        return out
+
     # ------------------------------------------------------------------ files
     @classmethod
     def from_npz(cls, path: str | Path, channels: Mapping[str, Channel] | None = None) -> LFTPlant:
@@ -273,11 +287,25 @@ class LFTPlant:
         path = Path(path)
         if not path.exists():
             raise PlantError(f"plant file {path} does not exist")
-        with np.load(path, allow_pickle=False) as data:
-            missing = [k for k in _NAMES if k not in data]
-            if missing:
-                raise PlantError(f"plant file {path} lacks arrays {missing}")
-            mats = {k: np.array(data[k], dtype=float) for k in _NAMES}
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                missing = [k for k in _NAMES if k not in data]
+                if missing:
+                    raise PlantError(f"plant file {path} lacks arrays {missing}")
+                raw = {k: np.array(data[k]) for k in _NAMES}
+        except PlantError:
+            raise
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+            raise PlantError(
+                f"plant file {path} is not a readable .npz file (an archive of arrays written "
+                "by numpy.savez)"
+            ) from None
+        for k, v in raw.items():
+            if v.dtype.kind not in "biuf":
+                raise PlantError(
+                    f"plant file {path}: {k} has dtype {v.dtype}; real numbers are expected"
+                )
+        mats = {k: v.astype(float) for k, v in raw.items()}
         try:
             return cls(**mats, channels=dict(channels or {}))
         except PlantError as exc:
@@ -285,6 +313,20 @@ class LFTPlant:
 
     def to_npz(self, path: str | Path) -> None:
         np.savez(path, **self.matrices())
+
+
+def resonant_band(A: np.ndarray) -> tuple[float, float]:
+    """Frequency band (rad/s) of a plant's resonant poles: the 10th and 90th percentiles of
+    the magnitudes of the poles of ``A`` with damping ratio < 0.7 (of all non-zero poles if
+    none; (1, 1) without any). Random initial controllers draw their poles from it, and a
+    controller pole far above it is a run-away."""
+    A = np.asarray(A, float)
+    ev = np.linalg.eigvals(A) if A.size else np.array([-1.0])
+    mag = np.abs(ev)
+    ok = mag > 0
+    res = ok & (-ev.real < 0.7 * mag)
+    sel = mag[res] if np.any(res) else (mag[ok] if np.any(ok) else np.array([1.0]))
+    return float(np.percentile(sel, 10)), float(np.percentile(sel, 90))
 
 
 def _check_rom(name: str, sys) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -22,6 +22,7 @@ import numpy as np
 from mackopt.errors import PlantError, RequirementError
 from mackopt.lti import ss_matrices
 from mackopt.synthesis.plant import LFTPlant
+from mackopt.synthesis.regions import PoleRequirement
 from mackopt.synthesis.structures import ControllerStructure
 
 __all__ = [
@@ -143,8 +144,15 @@ class SolverOptions:
     exceeded ``SynthesisSolver.RUNAWAY_FACTOR`` times the plant band for 15 iterations (at
     the first iterate with constraint violation < 1e-3), then polish it by a cold tracked
     re-solve: about twice as fast on run-away starts, at worse objectives of that valley
-    (off by default; docs/synthesis.md). ``max_wall_time_s``: wall
-    time limit of one IPOPT solve (s). ``restarts``: re-solves from the start's initial
+    (off by default; docs/synthesis.md). ``stability_guard``: the objective is NaN at trial
+    points whose loop is not stable with the margins, so that IPOPT's line search never
+    leaves the stabilizing set (default; :mod:`mackopt.synthesis.guard`); it also rejects
+    trial points whose exact H-infinity objective norm exceeds ``guard_gap_factor`` times
+    its epigraph level, and the solve goes on with that peak's frequency on the grid (at
+    most ``guard_rounds`` times per start). ``rescale_rounds``: cold re-solves from a
+    verified iterate whose objective fell below half the start's in a solve stopped by the
+    divergence watch (the solve's scalings are those of its start). ``max_wall_time_s``:
+    wall time limit of one IPOPT solve (s). ``restarts``: re-solves from the start's initial
     controller when IPOPT stops without converging (``max_iter`` per cold solve, half of it
     per warm re-solve), with the local peaks of the stalled iterate added to the grid.
     ``controller_max_frequency``: bound (rad/s) on the controller's pole magnitudes (like
@@ -184,6 +192,10 @@ class SolverOptions:
     hessian: str = "exact"
     slot_derivatives: bool = True
     runaway_stop: bool = False
+    stability_guard: bool = True
+    guard_gap_factor: float = 2.0
+    guard_rounds: int = 6
+    rescale_rounds: int = 4
     print_level: int = 0
     ipopt: dict = field(default_factory=dict)
 
@@ -208,7 +220,11 @@ class SolverOptions:
 
 @dataclass
 class SynthesisProblem:
-    """A structured synthesis problem: plant, controller structure, requirements."""
+    """A structured synthesis problem: plant, controller structure, requirements.
+
+    ``requirements`` may mix norm requirements (:class:`Requirement`) and pole-region
+    requirements (:class:`~mackopt.synthesis.regions.PoleRequirement`); the latter are
+    moved to ``pole_requirements``."""
 
     plant: LFTPlant
     structure: ControllerStructure
@@ -217,8 +233,14 @@ class SynthesisProblem:
     controller_stable: bool = False
     options: SolverOptions = field(default_factory=SolverOptions)
     name: str = "problem"
+    pole_requirements: list[PoleRequirement] = field(default_factory=list)
 
     def __post_init__(self) -> None:
+        mixed = list(self.requirements)
+        self.requirements = [r for r in mixed if not isinstance(r, PoleRequirement)]
+        self.pole_requirements = list(self.pole_requirements) + [
+            r for r in mixed if isinstance(r, PoleRequirement)
+        ]
         if self.combine not in ("max", "sum"):
             raise RequirementError(f"combine must be 'max' or 'sum', got {self.combine!r}")
         if not self.requirements:
@@ -226,6 +248,11 @@ class SynthesisProblem:
         if not any(r.role == "objective" for r in self.requirements):
             raise RequirementError("a synthesis problem needs at least one objective requirement")
         p, s = self.plant, self.structure
+        defects = p.stabilizability_defects()
+        if defects:
+            raise PlantError(
+                "no controller can stabilize this plant: " + "; ".join(defects) + " (PBH test)"
+            )
         if s.ny != p.ny or s.nu != p.nu:
             raise RequirementError(
                 f"controller structure is {s.nu}x{s.ny} (outputs x inputs) but the plant has "
@@ -241,6 +268,15 @@ class SynthesisProblem:
                 raise RequirementError(f"two requirements are named {r.name!r}")
             names.add(r.name)
             _check_weight_dims(r, len(ch.z_idx), len(ch.w_idx))
+        for r in self.pole_requirements:
+            if r.name in names:
+                raise RequirementError(f"two requirements are named {r.name!r}")
+            names.add(r.name)
+            if r.kind == "controller_poles" and s.order == 0:
+                raise RequirementError(
+                    f"{r.name}: a static controller has no poles (controller_poles needs "
+                    "order >= 1)"
+                )
         if self.controller_stable:
             s.needs_lyapunov_certificate(True)  # raises for pid
 

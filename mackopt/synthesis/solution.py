@@ -36,6 +36,10 @@ class StartResult:
     nlp_objective: float = float("nan")
     history: list[dict] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    #: a solve of this start was diagnosed as running away (a controller pole leaving the
+    #: plant's band while the objective keeps falling: no attained optimum; see
+    #: ``SynthesisSolver._runaway``); the start reports its best verified controller
+    ran_away: bool = False
 
     def to_dict(self) -> dict:
         A, B, C, D = ss_matrices(self.controller)
@@ -59,6 +63,7 @@ class StartResult:
                 "grid_size": self.grid_size,
                 "history": self.history,
                 "notes": self.notes,
+                "ran_away": self.ran_away,
             }
         )
 

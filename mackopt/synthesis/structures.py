@@ -20,7 +20,7 @@ import numpy as np
 from mackopt.errors import StructureError
 from mackopt.lti import ss_matrices
 
-__all__ = ["ControllerStructure", "make_structure", "STRUCTURES", "StructureError"]
+__all__ = ["ControllerStructure", "make_structure", "MAX_ORDER", "STRUCTURES", "StructureError"]
 
 STRUCTURES = ("full", "tridiagonal", "modal", "static", "pid")
 
@@ -29,6 +29,10 @@ def _sym_zero(theta, r, c):
     if isinstance(theta, (ca.SX, ca.MX)):
         return type(theta).zeros(r, c)
     return np.zeros((r, c))
+
+
+#: largest controller order a structure accepts
+MAX_ORDER = 50
 
 
 @dataclass(frozen=True)
@@ -62,6 +66,11 @@ class ControllerStructure:
             object.__setattr__(self, "order", 2)
         elif self.order < 1:
             raise StructureError(f"structure {self.kind!r} needs order >= 1, got {self.order}")
+        elif self.order > MAX_ORDER:
+            raise StructureError(
+                f"controller order {self.order} is above the supported {MAX_ORDER} (the NLP "
+                "grows with order^2 per grid frequency)"
+            )
 
     # ------------------------------------------------------------------ layout
     @property

@@ -9,7 +9,9 @@
 * H2 norms: ``sqrt(trace(C P C'))`` from a Lyapunov solve of the balanced realization
   (``scipy.linalg.matrix_balance``, a diagonal similarity; infinite with a feedthrough).
 
-A constraint ``norm < bound`` is satisfied when ``norm <= bound * (1 + rtol)``.
+A constraint ``norm < bound`` is satisfied when ``norm <= bound * (1 + rtol)``; a pole-region
+requirement when every pole is in its region within ``rtol`` (relative; ``norms`` then holds
+the largest relative violation, <= 0 inside, see :func:`~.regions.region_violation`).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 
 from mackopt.jsonio import jsonable
 from mackopt.lti import h2_norm, hinf_norm, ss_matrices, stable_poles, structural_minimal
+from mackopt.synthesis.regions import region_violation
 from mackopt.synthesis.requirements import Requirement, SynthesisProblem
 from mackopt.synthesis.weighting import weighted_channel_plant
 
@@ -101,6 +104,15 @@ def verify(problem: SynthesisProblem, K, rtol: float | None = None) -> Verificat
                     f"constraint {r.name} violated: exact norm {v:.6g} > bound {r.bound:g}"
                     + (f" (peak at {f:.6g} rad/s)" if np.isfinite(f) else "")
                 )
+    for r in problem.pole_requirements:
+        M = np.asarray(ss_matrices(K)[0]) if r.kind == "controller_poles" else A
+        viol, what = region_violation(r, np.linalg.eigvals(M) if M.size else [])
+        norms[r.name] = float(viol)
+        peaks[r.name] = float("nan")
+        ok = bool(viol <= rtol)
+        sat[r.name] = ok
+        if not ok:
+            msgs.append(f"pole requirement {r.name} violated: {what}")
     obj = combine_objective(problem, norms)
     ok = stable and (kst is None or kst) and all(sat.values()) and np.isfinite(obj)
     return Verification(
