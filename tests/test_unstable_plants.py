@@ -15,11 +15,15 @@ import json
 from pathlib import Path
 
 import casadi as ca
+import control
 import numpy as np
 import pytest
+from scipy.optimize import minimize_scalar
 
+from mackopt.cli import main
 from mackopt.errors import PlantError, RequirementError
 from mackopt.lti import hinf_norm
+from mackopt.problems.loader import load_problem_file
 from mackopt.synthesis.guard import StabilityGuard
 from mackopt.synthesis.multistart import run_batch
 from mackopt.synthesis.nlp import SynthesisSolver
@@ -229,8 +233,6 @@ channel = "P"
 def test_bad_problem_files_are_one_error_line(
     tmp_path, capsys, plant, structure, order, extra, key, message
 ):
-    from mackopt.cli import main
-
     text = PROBLEM.format(
         plant=COMPLEIB / f"{plant}.npz", structure=structure, order=order, extra=extra
     )
@@ -245,8 +247,6 @@ def test_bad_problem_files_are_one_error_line(
 
 
 def test_pole_requirement_in_a_problem_file(tmp_path):
-    from mackopt.problems.loader import load_problem_file
-
     f = tmp_path / "p.toml"
     extra = '[[requirement]]\nname = "fast"\nkind = "controller_poles"\nmax_frequency = 3.0\n'
     f.write_text(PROBLEM.format(plant=COMPLEIB / "AC4.npz", structure="full", order=2, extra=extra))
@@ -254,3 +254,28 @@ def test_pole_requirement_in_a_problem_file(tmp_path):
     assert [r.name for r in prob.pole_requirements] == ["fast"]
     assert prob.pole_requirements[0].regions() == [("disk", 3.0)]
     assert [r.kind for r in prob.requirements] == ["hinf"]
+
+
+def test_plant_with_feedthrough_from_u_to_y():
+    """D22 != 0: y = x + n - 0.5 u on x' = x + w + u, u = k y, so u = g (x + n) with
+    g = k/(1 + 0.5 k) (the stabilizing gains g < -1 are k in (-2, -2/3), one interval). The
+    design's norm of (w, n) -> [x; u] is checked on that closed loop written out by hand,
+    and against the best g found by a scalar search over the stabilizing gains (SLICOT at
+    each g)."""
+    plant = LFTPlant([[1.0]], [[1.0, 0.0]], [[1.0]], [[1.0], [0.0]], [[1.0]], np.zeros((2, 2)),
+                     [[0.0], [1.0]], [[0.0, 1.0]], [[-0.5]])  # fmt: skip
+    static = ControllerStructure("static", 0, strictly_proper=False)
+    prob = SynthesisProblem(plant, static, [Requirement("hinf", "P")])
+    solver = SynthesisSolver(prob)
+    res = solver.solve(solver.initial_point(0))
+    assert res.verified
+
+    def norm(g: float) -> float:
+        cl = control.ss([[1 + g]], [[1.0, g]], [[1.0], [g]], [[0.0, 0.0], [0.0, g]])
+        return hinf_norm(cl)[0]
+
+    k = float(res.controller.D[0, 0])
+    assert res.objective == pytest.approx(norm(k / (1 + 0.5 * k)), rel=1e-9)
+    ref = minimize_scalar(norm, bounds=(-20.0, -1.0 - 1e-6), method="bounded",
+                          options={"xatol": 1e-10})  # fmt: skip
+    assert res.objective == pytest.approx(ref.fun, rel=1e-6)
