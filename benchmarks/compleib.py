@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--starts", type=int, default=5)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/compleib.json"))
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/compleib.json"))
     ap.add_argument("--peer-python", default=None, help="python of the peer's own venv")
     ap.add_argument("--peer-script", default=None, help="the peer's granso_fixed_order.py")
     ap.add_argument("--peer-verify", default=None, help="the peer's verify_peer.py")
