@@ -31,24 +31,28 @@ The table goes to stdout, progress lines to stderr, all figures as JSON to ``--o
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import platform
-import subprocess
-import sys
-import tempfile
-import time
-from pathlib import Path
 
-import numpy as np
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # one core per process; set before NumPy loads
 
-from mackopt.errors import MackoptError
-from mackopt.jsonio import write_json_atomic
-from mackopt.synthesis.multistart import run_batch
-from mackopt.synthesis.plant import LFTPlant
-from mackopt.synthesis.requirements import Requirement, SynthesisProblem
-from mackopt.synthesis.structures import ControllerStructure
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from mackopt.errors import MackoptError  # noqa: E402
+from mackopt.jsonio import write_json_atomic  # noqa: E402
+from mackopt.synthesis.multistart import run_batch  # noqa: E402
+from mackopt.synthesis.plant import LFTPlant  # noqa: E402
+from mackopt.synthesis.requirements import Requirement, SynthesisProblem  # noqa: E402
+from mackopt.synthesis.structures import ControllerStructure  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPLEIB = ROOT / "models" / "compleib"
@@ -129,6 +133,10 @@ def main(argv: list[str] | None = None) -> int:
         "python": platform.python_version(),
     }
     doc["settings"] = {"starts": args.starts, "jobs": args.jobs, "seed": args.seed}
+    load = os.getloadavg()[0]
+    doc["machine"]["load_average_at_start"] = load
+    if load > 0.5:
+        print(f"warning: load average {load:.2f}: timings inflated", file=sys.stderr)
     t_all = time.perf_counter()
     for name in plants:
         for order in orders:
