@@ -26,7 +26,8 @@ __all__ = [
     "h2_norms_per_output",
     "hinf_norm",
     "PBH_RTOL",
-    "uncontrollable_unstable_modes",
+    "pbh_sigmas",
+    "unstabilizable_modes",
 ]
 
 #: relative PBH tolerance: a mode ``lambda`` is uncontrollable when
@@ -149,26 +150,46 @@ def hinf_norm(sys: control.StateSpace) -> tuple[float, float]:
     return float(g), float(f)
 
 
-def uncontrollable_unstable_modes(A: np.ndarray, B: np.ndarray) -> list[complex]:
-    """Eigenvalues of ``A`` with ``Re >= 0`` that are not controllable from ``B`` (PBH test on
-    the balanced realization with unit-norm columns of ``B``, tolerance :data:`PBH_RTOL`):
-    empty when ``(A, B)`` is stabilizable. Apply to ``(A', C')`` for detectability."""
-    A, B = np.atleast_2d(np.asarray(A, float)), np.atleast_2d(np.asarray(B, float))
+def pbh_sigmas(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, eigs
+) -> tuple[list[float], float, list[float], float]:
+    """PBH tests at the eigenvalues ``eigs`` of ``A``, on the balanced realization (diagonal
+    similarity, then unit-norm columns of ``B`` and rows of ``C``: ranks unchanged, badly
+    scaled plants not judged by their largest entries): (the n-th singular values of
+    ``[A - lam I, B]``, its tolerance, those of ``[A - lam I; C]``, its tolerance), with
+    tolerances :data:`PBH_RTOL` ``* max(1, ||[A, B]||)`` (resp. ``[A; C]``). A value below
+    its tolerance: that mode is uncontrollable (unobservable)."""
+    A = np.atleast_2d(np.asarray(A, float))
     n = A.shape[0]
-    if n == 0:
-        return []
     Ab, (scale, _) = sla.matrix_balance(A, permute=False, separate=True)
-    Bb = B / scale[:, None]
-    norms = np.linalg.norm(Bb, axis=0)
-    Bb = Bb / np.where(norms > 0, norms, 1.0)
-    M = np.hstack([Ab, Bb]).astype(complex)
-    tol = PBH_RTOL * max(1.0, np.linalg.norm(M, 2))
-    out = []
-    for lam in np.linalg.eigvals(A):
-        if lam.real < 0:
-            continue
-        S = M.copy()
-        S[:, :n] -= lam * np.eye(n)
-        if np.linalg.svd(S, compute_uv=False)[n - 1] < tol:
-            out.append(complex(lam))
-    return out
+    Bb = np.asarray(B, float) / scale[:, None]
+    Cb = np.asarray(C, float) * scale[None, :]
+    Bb = Bb / np.where(np.linalg.norm(Bb, axis=0) > 0, np.linalg.norm(Bb, axis=0), 1.0)
+    Cb = Cb / np.where(np.linalg.norm(Cb, axis=1) > 0, np.linalg.norm(Cb, axis=1), 1.0)[:, None]
+    ctrb, obsv = np.hstack([Ab, Bb]), np.vstack([Ab, Cb])
+
+    def sigma(M: np.ndarray, lam: complex) -> float:
+        shifted = M.astype(complex)
+        shifted[:n, :n] -= lam * np.eye(n)
+        return float(np.linalg.svd(shifted, compute_uv=False)[n - 1])
+
+    tol_c = PBH_RTOL * max(1.0, np.linalg.norm(ctrb, 2))
+    tol_o = PBH_RTOL * max(1.0, np.linalg.norm(obsv, 2))
+    return [sigma(ctrb, x) for x in eigs], tol_c, [sigma(obsv, x) for x in eigs], tol_o
+
+
+def unstabilizable_modes(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray
+) -> tuple[list[complex], list[complex]]:
+    """(eigenvalues of ``A`` with ``Re >= 0`` not controllable from ``B``, those not
+    observable from ``C``) by :func:`pbh_sigmas`: both empty when ``(A, B, C)`` is
+    stabilizable and detectable."""
+    A = np.atleast_2d(np.asarray(A, float))
+    if A.shape[0] == 0:
+        return [], []
+    lam = [complex(x) for x in np.linalg.eigvals(A) if x.real >= 0]
+    sig_c, tol_c, sig_o, tol_o = pbh_sigmas(A, B, C, lam)
+    return (
+        [x for x, v in zip(lam, sig_c, strict=True) if v < tol_c],
+        [x for x, v in zip(lam, sig_o, strict=True) if v < tol_o],
+    )

@@ -65,6 +65,8 @@ import scipy
 import scipy.io
 import scipy.linalg
 
+from mackopt.lti import PBH_RTOL, pbh_sigmas
+
 here = Path(__file__).resolve().parent
 
 PLANTS = (
@@ -86,7 +88,6 @@ COMPLEIB_CITATION = (
     "09.03.2005)"
 )
 AXIS_RTOL = 1e-9  # |Re(lambda)| < AXIS_RTOL * spectral radius: a pole on the imaginary axis
-PBH_RTOL = 1e-8  # sigma_min([A - lambda I, B2]) < PBH_RTOL * max(1, ||[A, B2]||): uncontrollable
 #                  (on the balanced realization of open_loop)
 EPS_LADDER = (1e-6, 1e-5, 1e-4, 1e-3)
 DELTAS = (1e-6, 1e-4, 1e-2, 1e-1)  # job-4 controllers at gamma * (1 + delta)
@@ -704,35 +705,17 @@ def dimensions(m: dict) -> dict:
 # --------------------------------------------------------------------------------------------
 
 
-def _pbh_sigma(M: np.ndarray, lam: complex, nx: int) -> float:
-    """The nx-th singular value of [A - lam I, B2] or [A - lam I; C2] (A in M[:nx, :nx])."""
-    shifted = M.astype(complex)
-    shifted[:nx, :nx] -= lam * np.eye(nx)
-    return float(np.linalg.svd(shifted, compute_uv=False)[nx - 1])
-
-
 def open_loop(m: dict) -> dict:
     A, B2, C2 = m["A"], m["B2"], m["C2"]
-    nx = A.shape[0]
     lam = np.linalg.eigvals(A)
     rho = float(np.max(np.abs(lam)))
     axis_tol = AXIS_RTOL * rho
     on_axis = np.abs(lam.real) < axis_tol
     unstable = (lam.real >= axis_tol) & ~on_axis
     suspect = on_axis | unstable
-    # PBH on a balanced realization (diagonal similarity, then unit-norm columns of B2 and
-    # rows of C2): ranks are unchanged, and badly scaled plants (AC10: ||A|| ~ 1.6e7) are not
-    # judged by their largest entries
-    Ab, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
-    Bb, Cb = B2 / scale[:, None], C2 * scale[None, :]
-    Bb = Bb / np.where(np.linalg.norm(Bb, axis=0) > 0, np.linalg.norm(Bb, axis=0), 1.0)
-    Cb = Cb / np.where(np.linalg.norm(Cb, axis=1) > 0, np.linalg.norm(Cb, axis=1), 1.0)[:, None]
-    ctrb_mat = np.hstack([Ab, Bb])
-    obsv_mat = np.vstack([Ab, Cb])
-    ctrb_tol = PBH_RTOL * max(1.0, np.linalg.norm(ctrb_mat, 2))
-    obsv_tol = PBH_RTOL * max(1.0, np.linalg.norm(obsv_mat, 2))
-    sig_c = [_pbh_sigma(ctrb_mat, x, nx) for x in lam[suspect]]
-    sig_o = [_pbh_sigma(obsv_mat, x, nx) for x in lam[suspect]]
+    # PBH on a balanced realization (mackopt.lti.pbh_sigmas): badly scaled plants (AC10:
+    # ||A|| ~ 1.6e7) are not judged by their largest entries
+    sig_c, ctrb_tol, sig_o, obsv_tol = pbh_sigmas(A, B2, C2, lam[suspect])
     order = np.lexsort((lam.imag, lam.real))
 
     def pairs(mask):

@@ -28,7 +28,7 @@ import numpy as np
 
 from mackopt.errors import PlantError
 from mackopt.formats.romset import RomSet
-from mackopt.lti import ss_matrices, uncontrollable_unstable_modes
+from mackopt.lti import ss_matrices, unstabilizable_modes
 
 __all__ = [
     "Channel",
@@ -271,13 +271,12 @@ class LFTPlant:
     def stabilizability_defects(self) -> list[str]:
         """Why no controller ``u = K y`` can stabilize this plant: its unstable modes (or modes
         on the imaginary axis) that u cannot reach or y cannot see (PBH tests,
-        :func:`mackopt.lti.uncontrollable_unstable_modes`); empty when stabilizable and
-        detectable."""
-        out = []
-        for lam in uncontrollable_unstable_modes(self.A, self.B2):
-            out.append(f"the mode s = {lam:.6g} is not controllable from u (not stabilizable)")
-        for lam in uncontrollable_unstable_modes(self.A.T, self.C2.T):
-            out.append(f"the mode s = {lam:.6g} is not observable from y (not detectable)")
+        :func:`mackopt.lti.unstabilizable_modes`); empty when stabilizable and detectable."""
+        ctrb, obsv = unstabilizable_modes(self.A, self.B2, self.C2)
+        out = [
+            f"the mode s = {lam:.6g} is not controllable from u (not stabilizable)" for lam in ctrb
+        ]
+        out += [f"the mode s = {lam:.6g} is not observable from y (not detectable)" for lam in obsv]
         return out
 
     # ------------------------------------------------------------------ files
