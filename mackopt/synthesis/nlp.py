@@ -119,12 +119,15 @@ class SynthesisSolver:
         self._add_tracks(nl, grid_specs)
         self._add_controller_certificate(nl, Ak)
         self._add_pole_disk(nl, Ak, disk)
-        self._add_regions(nl, (Ak, Bk, Ck, Dk))
+        # the loop's symbolic A (unweighted plant), for the pole regions and the guard
+        dk_zero = s.strictly_proper and s.kind != "pid"
+        Acl = ca.densify(closed_loop_sx(problem.plant, Ak, Bk, Ck, Dk, dk_zero)[0])
+        self._add_regions(nl, Ak, Acl)
         if tau is not None:
             f = tau
         else:
             f = ca.sum1(ca.vertcat(*f_terms)) if f_terms else ca.SX(0)
-        self._add_guard((Ak, Bk, Ck, Dk))
+        self._add_guard(Ak, Acl)
         self._finish(nl, f, mx_terms_h2)
         self._tau = tau is not None
         self.build_time_s = time.perf_counter() - t0
@@ -319,37 +322,33 @@ class SynthesisSolver:
         nl.add_g(ca.vertcat(*[R[i, j] for (i, j) in ltri]) / rho**2, 0.0, 0.0)
         self._disk = (ltri, rho)
 
-    def _add_regions(self, nl: NLPLayout, K: tuple) -> None:
+    def _add_regions(self, nl: NLPLayout, Ak: ca.SX, Acl: ca.SX) -> None:
         """Pole-region requirements (:mod:`.regions`): one certificate per region, on the
-        controller's ``Ak`` or on the closed loop's ``A``."""
-        problem, s = self.problem, self.structure
+        controller's ``Ak`` or on the closed loop's ``Acl``."""
+        problem = self.problem
         self._regions: list[tuple[PoleRequirement, RegionCertificate]] = []
         if not problem.pole_requirements:
             return
-        dk_zero = s.strictly_proper and s.kind != "pid"
-        Acl = closed_loop_sx(problem.plant, *K, dk_zero)[0]
         A = problem.plant.A
         scale = float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 1.0
         scale = max(scale, 1e-6)
         for req in problem.pole_requirements:
-            M = K[0] if req.kind == "controller_poles" else Acl
+            M = Ak if req.kind == "controller_poles" else Acl
             for cert in certificates(req, ca.densify(M), scale):
                 nl.add_x(cert.unknowns, -np.inf, np.inf)
                 nl.add_p(cert.params)
                 nl.add_g(cert.residual, 0.0, 0.0)
                 self._regions.append((req, cert))
 
-    def _add_guard(self, K: tuple) -> None:
+    def _add_guard(self, Ak: ca.SX, Acl: ca.SX) -> None:
         """The stability guard (:mod:`.guard`): the objective is NaN at controllers that do
         not stabilize the loop with the margins, so that IPOPT's line search stays in the
         stabilizing set."""
-        problem, opts, s = self.problem, self.problem.options, self.structure
+        opts = self.problem.options
         self._guard = None
         if not opts.stability_guard:
             return
-        dk_zero = s.strictly_proper and s.kind != "pid"
-        A = closed_loop_sx(problem.plant, *K, dk_zero)[0]
-        acl = ca.Function("acl", [self.theta], [ca.densify(A), ca.densify(K[0])])
+        acl = ca.Function("acl", [self.theta], [Acl, ca.densify(Ak)])
         # the controller's own stability is a constraint of the NLP (bounds or a Lyapunov
         # certificate), which IPOPT may violate on its way: the guard leaves it to them (on
         # the paper's Fb6z problem, guarding it too sent a start to a worse optimum)
