@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from mackopt.formats.romset import RomSet
+from mackopt.synthesis.plant import resonant_band, romset_plant
 
 here = Path(__file__).resolve().parent
 MODELS = here.parent / "models"
@@ -107,6 +108,29 @@ def ks10_max_frequency(initial: dict) -> float:
     return max(KS10_MAX_FREQUENCY, float(np.ceil(10 * KS10_POLE_MARGIN * fastest)) / 10)
 
 
+#: the bound on the controller's poles of every problem but the appendix C variant (which
+#: keeps its own, ``ks10_max_frequency``): the disk ``|s| <= POLE_BAND_FACTOR * w_band``,
+#: ``w_band`` the upper edge of the plant's resonant band (``resonant_band``, rad per time
+#: unit). A pole beyond it is what the solver calls a run-away (its ``RUNAWAY_FACTOR``): a
+#: decade above every frequency where the plant has dynamics to act on, where it only
+#: approximates a feedthrough that the strictly proper structure excludes, so that without
+#: the bound the optimum is approached with an unbounded pole and never attained
+POLE_BAND_FACTOR = 10.0
+
+#: iteration and wall-time budget of one solve: with the pole bound active the solves
+#: converge, in up to ~750 IPOPT iterations (docs/paper-comparison.md)
+SOLVER_BUDGET = "max_iter = 1000\nmax_wall_time_s = 900\n"
+
+
+def pole_bound(rs: RomSet, zs: list[str]) -> float:
+    """``POLE_BAND_FACTOR`` times the upper edge of the resonant band of the plant of the
+    ROM set ``rs`` with the sensors ``zs`` (rad per time unit), rounded up to 3 digits."""
+    band = resonant_band(romset_plant(rs, zs).A)[1]
+    v = POLE_BAND_FACTOR * band
+    digits = 2 - int(np.floor(np.log10(v)))
+    return float(np.ceil(v * 10**digits) / 10**digits)
+
+
 #: the Fb6z variant that bounds |KS| at every frequency as well (the W_KS above lets it grow
 #: 20 dB per decade above omega_c, and Fb6z's margins are then set near omega ~ 1.2, where
 #: they change by up to 59 % off design): docs/paper-comparison.md, "margins"
@@ -121,6 +145,7 @@ def problem_text(
     note: str = "",
     initial: dict | None = None,
     ks_all: float | None = None,
+    poles: float | None = None,
 ) -> str:
     tag = ("Fb" if setup == "feedback" else "Ff") + name[2:4]
     h2 = "\n".join(f'[[requirement]]\nkind = "h2"\nchannel = "{z}"' for z in zs)
@@ -161,6 +186,14 @@ def problem_text(
         if ks_all is not None
         else ""
     )
+    if poles is not None:
+        ks_text += (
+            f"# the controller's poles within {POLE_BAND_FACTOR:g} x the plant's resonant band"
+            " (problems/make_mack45.py:\n# pole_bound)\n"
+            '[[requirement]]\nname = "pole_band"\nkind = "controller_poles"\n'
+            f"max_frequency = {poles:g}\n\n"
+        )
+        solver += f"[solver]\n{SOLVER_BUDGET}\n"
     zlist = ", ".join(zs)
     return f"""# The paper's {tag} design (Table 2; section 4.2, problem 4.1){note}
 # on mackopt's own ROM set of the Mach 4.5 boundary layer (models/make_mack45.py;
@@ -229,7 +262,8 @@ def main(argv: list[str] | None = None) -> None:
     ks = {s: kappa(rs) for s, rs in sets.items()}
     for name, (setup, zs) in TABLE2.items():
         path = here / f"mack45_{name}.toml"
-        path.write_text(problem_text(name, setup, zs, ks[setup]))
+        text = problem_text(name, setup, zs, ks[setup], poles=pole_bound(sets[setup], zs))
+        path.write_text(text)
         print(f"wrote {path} (kappa {ks[setup]:.4g})")
     path = here / "mack45_fb6z_ks10.toml"
     text = problem_text(
@@ -243,12 +277,13 @@ def main(argv: list[str] | None = None) -> None:
     path.write_text(text)
     print(f"wrote {path} (kappa {10 * ks['feedback']:.4g})")
     path = here / "mack45_fb6z_kshf.toml"
-    path.write_text(kshf_text(ks["feedback"]))
+    path.write_text(kshf_text(ks["feedback"], pole_bound(sets["feedback"], TABLE2["fb6z"][1])))
     print(f"wrote {path} (|KS| <= {KS_ALL:g} at every frequency)")
 
 
-def kshf_text(k: float) -> str:
-    """The Fb6z variant with ``|KS| <= KS_ALL`` at every frequency."""
+def kshf_text(k: float, poles: float | None = None) -> str:
+    """The Fb6z variant with ``|KS| <= KS_ALL`` at every frequency (and the controller's
+    poles in ``|s| <= poles``)."""
     return problem_text(
         "fb6z_kshf",
         "feedback",
@@ -256,6 +291,7 @@ def kshf_text(k: float) -> str:
         k,
         f" with |KS| <= {KS_ALL:g} at every frequency",
         ks_all=KS_ALL,
+        poles=poles,
     )
 
 

@@ -15,6 +15,7 @@ from mackopt.flow.ns.operator import NSConfig
 from mackopt.formats.responses import load_responses
 from mackopt.formats.romset import RomSet
 from mackopt.problems import load_problem_file
+from mackopt.synthesis.plant import resonant_band
 
 try:
     import tomllib
@@ -149,9 +150,15 @@ def test_problem_files_are_written_from_the_rom_sets():
     sets = {s: RomSet.load(MODELS / f"mack45_{s}.npz") for s in ("feedback", "feedforward")}
     for name, (setup, zs) in mk.TABLE2.items():
         text = (PROBLEMS / f"mack45_{name}.toml").read_text()
-        assert text == mk.problem_text(name, setup, zs, mk.kappa(sets[setup]))
+        bound = mk.pole_bound(sets[setup], zs)
+        assert text == mk.problem_text(name, setup, zs, mk.kappa(sets[setup]), poles=bound)
         pf = load_problem_file(PROBLEMS / f"mack45_{name}.toml")
         assert [r.channel for r in pf.problem.requirements if r.kind == "h2"] == zs
+        # the controller's poles within 10x the upper edge of the plant's resonant band
+        (req,) = pf.problem.pole_requirements
+        band = resonant_band(pf.problem.plant.A)[1]
+        assert req.kind == "controller_poles" and req.max_frequency == bound
+        assert 10 * band <= bound <= 10 * band * 1.01
         assert pf.full_model.kind == "frequency-data"
     k = mk.kappa(sets["feedback"])
     assert k == pytest.approx(1.0 / np.max(np.abs(sets["feedback"].Tyu(1j * mk.GRID))))
@@ -165,7 +172,8 @@ def test_problem_files_are_written_from_the_rom_sets():
         " with a 10x higher |1/W_KS| (appendix C)",
         K0,
     )
-    assert (PROBLEMS / "mack45_fb6z_kshf.toml").read_text() == mk.kshf_text(k)
+    pb = mk.pole_bound(sets["feedback"], mk.TABLE2["fb6z"][1])
+    assert (PROBLEMS / "mack45_fb6z_kshf.toml").read_text() == mk.kshf_text(k, pb)
     pf = load_problem_file(PROBLEMS / "mack45_fb6z_kshf.toml")
     ks_all = [r for r in pf.problem.requirements if r.name == "KS_all"]
     assert len(ks_all) == 1 and ks_all[0].bound == mk.KS_ALL and pf.robustness.off_design

@@ -24,11 +24,12 @@ from mackopt.cli import main
 from mackopt.errors import PlantError, RequirementError
 from mackopt.lti import hinf_norm
 from mackopt.problems.loader import load_problem_file
+from mackopt.synthesis import regions
 from mackopt.synthesis.guard import StabilityGuard
 from mackopt.synthesis.multistart import run_batch
 from mackopt.synthesis.nlp import SynthesisSolver
 from mackopt.synthesis.plant import LFTPlant
-from mackopt.synthesis.regions import PoleRequirement, region_violation
+from mackopt.synthesis.regions import PoleRequirement, certificates, region_violation
 from mackopt.synthesis.requirements import Requirement, SynthesisProblem
 from mackopt.synthesis.structures import ControllerStructure
 
@@ -89,26 +90,64 @@ def test_order0_ac15_against_hifoo():
     assert res.objective >= PROVENANCE["plants"]["AC15"]["hinfsyn"]["certified"]
 
 
-@pytest.mark.parametrize(("kind", "exact"), [("hinf", 1 / 6), ("h2", np.sqrt(1 / 12))])
-def test_controller_pole_bound_is_active_and_attained(kind, exact):
-    """With the controller's poles in |s| <= 5 the optimum is K = -5/(s + 5), on the bound:
-    ||T||inf = 1/6 and ||T||2 = (1/12)^(1/2) (closed forms above); the solve converges onto
-    the bound and the start is not a run-away."""
-    bound = PoleRequirement("controller_poles", max_frequency=5.0)
+# the two formulations of a decay or disk region: characteristic polynomial (matrices of
+# order <= POLYNOMIAL_MAX_ORDER) and LMI-region certificate (forced with a limit of 0)
+FORMS = pytest.mark.parametrize("poly_max", [regions.POLYNOMIAL_MAX_ORDER, 0])
+
+
+@pytest.mark.parametrize("region", ["decay", "disk"])
+def test_polynomial_region_holds_exactly_where_the_eigenvalues_are_inside(region):
+    """The characteristic-polynomial conditions (bilinear map of the disk or shift of the
+    half-plane, then Lienard-Chipart) against exact eigenvalues, on 600 random matrices of
+    orders 1 to 6 with eigenvalues on both sides of the boundary."""
+    rng = np.random.default_rng(7)
+    for n in range(1, 7):
+        v = float(rng.uniform(0.2, 3.0))
+        kw = {"min_decay": v} if region == "decay" else {"max_frequency": v}
+        X = ca.SX.sym("M", n, n)
+        (cert,) = certificates(PoleRequirement("controller_poles", **kw), X, 1.0)
+        assert isinstance(cert, regions.PolynomialRegion) and cert.unknowns.numel() == 0
+        fun = ca.Function("g", [X], [cert.residual])
+        for _ in range(100):
+            M = rng.normal(size=(n, n)) * rng.uniform(0.2, 3.0)
+            if region == "decay":
+                M -= rng.uniform(0.0, 4.0) * np.eye(n)
+            ev = np.linalg.eigvals(M)
+            dist = ev.real + v if region == "decay" else np.abs(ev) - v
+            if np.min(np.abs(dist)) < 1e-6:
+                continue  # on the boundary to rounding
+            g = np.array(fun(M)).ravel()
+            assert bool(np.all(g > 0)) == bool(np.all(dist < 0)), (M, ev, g)
+
+
+@FORMS
+@pytest.mark.parametrize("kind", ["hinf", "h2"])
+@pytest.mark.parametrize("a", [5.0, 20.0])
+def test_controller_pole_bound_is_active_and_attained(kind, a, poly_max, monkeypatch):
+    """With the controller's poles in |s| <= a the optimum is K = -a/(s + a), on the bound:
+    ||T||inf = 1/(1 + a) and ||T||2 = (2 (1 + a))^(-1/2) (closed forms above); the solve
+    converges onto the bound with either formulation of the disk, and the start is not a
+    run-away, also with the bound at 20 times the plant's band (beyond RUNAWAY_FACTOR)."""
+    monkeypatch.setattr(regions, "POLYNOMIAL_MAX_ORDER", poly_max)
+    exact = 1 / (1 + a) if kind == "hinf" else np.sqrt(1 / (2 * (1 + a)))
+    bound = PoleRequirement("controller_poles", max_frequency=a)
     prob = SynthesisProblem(FEEDTHROUGH, FIRST_ORDER, [Requirement(kind, "P"), bound])
     solver = SynthesisSolver(prob)
+    assert a <= 5 or a > SynthesisSolver.RUNAWAY_FACTOR * solver.plant_band()[1]
     res = solver.solve(solver.initial_point(0))
     assert res.ipopt_status == "Solve_Succeeded" and res.verified and not res.ran_away
     assert res.objective == pytest.approx(exact, rel=1e-6)
     pole = np.linalg.eigvals(res.controller.A)
-    assert np.abs(pole) == pytest.approx([5.0], rel=1e-6)
+    assert np.abs(pole) == pytest.approx([a], rel=1e-6)
     assert res.verification.satisfied["controller_poles"]
 
 
-def test_closed_loop_decay_is_active_and_attained():
+@FORMS
+def test_closed_loop_decay_is_active_and_attained(poly_max, monkeypatch):
     """1/(s - 1) with u = k (x + n): ||[x; u]||inf from (w, n) is least at a loop pole
     1 + k slower than -3; with ``min_decay = 3`` the optimum is on the bound, k = -4, and
-    its value is the exact norm there."""
+    its value is the exact norm there (either formulation of the half-plane)."""
+    monkeypatch.setattr(regions, "POLYNOMIAL_MAX_ORDER", poly_max)
     plant = LFTPlant([[1.0]], [[1.0, 0.0]], [[1.0]], [[1.0], [0.0]], [[1.0]],
                      np.zeros((2, 2)), [[0.0], [1.0]], [[0.0, 1.0]], [[0.0]])  # fmt: skip
     static = ControllerStructure("static", 0, strictly_proper=False)

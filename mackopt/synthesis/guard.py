@@ -23,7 +23,10 @@ rejects a trial point whose exact H-infinity norm of a gridded objective exceeds
 ``gap_factor`` times its epigraph level in the NLP, and records the frequency of that exact
 peak: the solve is then continued
 with that frequency on the grid (see :meth:`SynthesisSolver.solve`), so that the grid is
-refined where the iterates go, not only after they have converged.
+refined where the iterates go, not only after they have converged. A peak at one of the
+grid's own frequencies (``grid``) is not a gap: the level is then below the exact norm
+because the iterate is infeasible (the lifted responses of the NLP do not yet match
+``theta``), which the solve repairs by itself, and such a point is not rejected.
 """
 
 from __future__ import annotations
@@ -46,7 +49,9 @@ class StabilityGuard(ca.Callback):
     closed-loop decay required (rad/s); ``controller_margin``: the controller's, or None
     when the controller need not be stable. ``norms``: per gridded H-infinity objective,
     ``theta -> (exact norm, peak frequency in rad/s)``; ``levels`` (the second part of the
-    input) are their squared levels in the NLP. (H-infinity constraints are left to the
+    input) are their squared levels in the NLP. ``grid``: the frequencies (rad/s) of the
+    solve under way, set by the solver (None: every peak above its level is a gap).
+    (H-infinity constraints are left to the
     adaptive grid and the restarts of a grid-gap stall: on the paper-size problems an exact
     check of every trial point more than doubled the time per start.)
     """
@@ -65,6 +70,7 @@ class StabilityGuard(ca.Callback):
         self._acl = acl
         self.n_theta = acl.size1_in(0)
         self.norms = list(norms)
+        self.grid: np.ndarray | None = None
         self.n = self.n_theta + len(self.norms)
         self.margin = float(margin)
         self.controller_margin = controller_margin
@@ -84,11 +90,17 @@ class StabilityGuard(ca.Callback):
             if not lev > 0:
                 continue
             v, w = norm(theta)
-            if v > self.gap_factor * np.sqrt(lev):
+            if v > self.gap_factor * np.sqrt(lev) and not self.on_grid(w):
                 if np.isfinite(w) and w >= 0:
                     self.gaps.setdefault(i, []).append(float(w))
                 out = True
         return out
+
+    def on_grid(self, w: float) -> bool:
+        """The frequency ``w`` (rad/s) is one of ``grid``'s, to 1e-9 relative."""
+        if self.grid is None or not np.isfinite(w) or np.size(self.grid) == 0:
+            return False
+        return bool(np.min(np.abs(np.asarray(self.grid) - w)) <= 1e-9 * max(abs(w), 1e-12))
 
     def poles(self, theta: np.ndarray) -> np.ndarray | None:
         """The closed-loop poles of ``theta`` when the loop is stable with the margins, else

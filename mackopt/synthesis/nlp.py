@@ -57,7 +57,12 @@ from mackopt.synthesis.hinfgrid import (
 from mackopt.synthesis.monitor import DivergenceWatch
 from mackopt.synthesis.peaks import ModalResponse, local_peaks
 from mackopt.synthesis.plant import resonant_band
-from mackopt.synthesis.regions import PoleRequirement, RegionCertificate, certificates
+from mackopt.synthesis.regions import (
+    PoleRequirement,
+    PolynomialRegion,
+    RegionCertificate,
+    certificates,
+)
 from mackopt.synthesis.requirements import Requirement, SynthesisProblem
 from mackopt.synthesis.solution import StartResult, reported_iterate
 from mackopt.synthesis.stabilize import Stabilizer, observer_controller
@@ -326,7 +331,7 @@ class SynthesisSolver:
         """Pole-region requirements (:mod:`.regions`): one certificate per region, on the
         controller's ``Ak`` or on the closed loop's ``Acl``."""
         problem = self.problem
-        self._regions: list[tuple[PoleRequirement, RegionCertificate]] = []
+        self._regions: list[tuple[PoleRequirement, RegionCertificate | PolynomialRegion]] = []
         if not problem.pole_requirements:
             return
         A = problem.plant.A
@@ -337,7 +342,7 @@ class SynthesisSolver:
             for cert in certificates(req, ca.densify(M), scale):
                 nl.add_x(cert.unknowns, -np.inf, np.inf)
                 nl.add_p(cert.params)
-                nl.add_g(cert.residual, 0.0, 0.0)
+                nl.add_g(cert.residual, cert.lower, cert.upper)
                 self._regions.append((req, cert))
 
     def _add_guard(self, Ak: ca.SX, Acl: ca.SX) -> None:
@@ -561,9 +566,23 @@ class SynthesisSolver:
 
     # ------------------------------------------------------------------ initial points
     def _max_frequency(self) -> float | None:
-        """Bound on the controller's pole magnitudes (rad/s), None when not asked for."""
+        """Bound on the controller's pole magnitudes (rad/s) of the solver option
+        ``controller_max_frequency``, None when not asked for."""
         mf = self.problem.options.controller_max_frequency
         return None if mf is None or mf <= 0 else float(mf)
+
+    def _pole_limit(self) -> float | None:
+        """The tightest bound on the controller's pole magnitudes (rad/s): the solver option
+        or a ``controller_poles`` requirement's ``max_frequency``; None without one."""
+        bounds = [
+            float(r.max_frequency)
+            for r in self.problem.pole_requirements
+            if r.kind == "controller_poles" and r.max_frequency is not None
+        ]
+        mf = self._max_frequency()
+        if mf is not None:
+            bounds.append(mf)
+        return min(bounds) if bounds else None
 
     #: a stalled solve whose controller has a pole faster than this many times the upper
     #: edge of the plant's band is diagnosed as running away (see :meth:`_runaway`)
@@ -609,9 +628,9 @@ class SynthesisSolver:
             return None
         rho = float(np.max(np.abs(np.linalg.eigvals(Ak))))
         lim = self.RUNAWAY_FACTOR * self.plant_band()[1]
-        mf = self._max_frequency()
-        if rho <= lim or (mf is not None and mf <= lim):
-            return None
+        mf = self._pole_limit()
+        if rho <= lim or (mf is not None and rho <= mf * (1 + self.problem.options.hinf_rtol)):
+            return None  # within the band, or held by a bound that the solve converges onto
         return (
             f"controller pole magnitude {rho:.3g} rad/s > {self.RUNAWAY_FACTOR:g} x the plant "
             f"band ({self.plant_band()[1]:.3g} rad/s): the optimum is approached with an "
@@ -1096,6 +1115,15 @@ class SynthesisSolver:
             for tr in self._tracks
         }
 
+    def _guard_stuck(self, slots: np.ndarray) -> bool:
+        """The guard rejected trial points of the last solve, all with their exact peaks at
+        frequencies of ``slots`` (rad/s)."""
+        g = self._guard
+        if g is None or not g.gaps:
+            return False
+        g.grid = slots
+        return all(g.on_grid(w) for ws in g.gaps.values() for w in ws)
+
     def _missed_peaks(self, known: np.ndarray) -> list[float]:
         """Grid points (rad/s) at the exact peaks that the guard found above their levels
         in the last solve, not yet on the grid: per requirement, the 2 most recent distinct
@@ -1163,6 +1191,7 @@ class SynthesisSolver:
         reseeded = 0  # tracked rounds continued with fresh tracks after a stall
         guarded = 0  # rounds continued with the peaks the guard found missing
         rescaled = 0  # cold re-solves from a verified iterate far below the start's level
+        relax_gaps = False  # the guard no longer rejects peaks at the grid's own frequencies
         ver0 = verify(prob, self.controller(theta))
         start_objective = initial_objective = ver0.objective
         if keep_initial:  # a verified user-given controller is the first candidate
@@ -1188,6 +1217,7 @@ class SynthesisSolver:
             full = bool(extra) or any(tracks.values())
             if self._guard is not None:
                 self._guard.reset()
+                self._guard.grid = slots if relax_gaps else None
             sol, st = self._call(any(tracks.values()), cold, args, full, polishing)
             sol["p"] = p
             polishing = False
@@ -1261,6 +1291,14 @@ class SynthesisSolver:
                 cold = True
                 continue
             missed = self._missed_peaks(np.concatenate([base, extra]))
+            if not converged and not missed and not relax_gaps and self._guard_stuck(slots):
+                # every point the guard rejected had its exact peak at a frequency of the
+                # grid: not a gap but an infeasible iterate (lifted responses behind theta),
+                # and the rejections stopped the solve; from now on the guard leaves those
+                # to the solve (on the feedthrough plant with |s| <= 20: 80 rejections at
+                # w = 0, then an invalid number, the same on every restart)
+                relax_gaps = True
+                history[-1]["guard_relaxed"] = "peaks at grid frequencies are not rejected"
             if missed and guarded < opts.guard_rounds and ver.closed_loop_stable:
                 # the guard stopped steps into a gap of the grid: the missed peaks join the
                 # grid and the solve goes on warm from where it was

@@ -8,11 +8,25 @@ controller (``kind="controller_poles"``) in the intersection of
 * the sector of damping ratio ``zeta = -Re(s)/|s| >= min_damping``,
 * the disk ``|s| <= max_frequency`` (rad/s).
 
-Each region is an LMI region (Chilali and Gahinet, IEEE TAC 41(3), 1996): the eigenvalues of
-``M`` lie in it if and only if some ``X > 0`` makes its characteristic matrix negative
-definite. In the NLP each region of each requirement gets its own certificate, an equality
-with a closed feasible set, so that an active bound is attained (the solve converges onto
-it) rather than approached with an exploding certificate:
+Each region of each requirement gets its own closed constraint set in the NLP, so that an
+active bound is attained (the solve converges onto it) rather than approached with an
+exploding certificate.
+
+The decay and disk regions of a matrix of order <= ``POLYNOMIAL_MAX_ORDER`` (the
+controller's ``Ak``, small closed loops) are imposed through the characteristic polynomial
+``p(s) = det(s I - M)`` (:class:`PolynomialRegion`; Faddeev-LeVerrier coefficients, exact
+polynomials of the entries): the region is mapped onto the left half-plane (the shift
+``s = t - a`` for the decay, the bilinear map ``s = rho (1 + w)/(1 - w)`` for the disk) and
+the mapped polynomial must be Hurwitz, by the Lienard-Chipart criterion (all coefficients
+and every other Hurwitz determinant ``>= 0``; Gantmacher, The Theory of Matrices, vol. 2,
+ch. XV). These are inequalities in ``theta`` alone, without unknowns; where the bound is
+reached by one real pole (a coefficient vanishes) or one complex pair (``Delta_{m-1}``
+vanishes), one of them is active with a nonzero gradient.
+
+The other regions (the damping sector, larger matrices) are LMI regions (Chilali and
+Gahinet, IEEE TAC 41(3), 1996): the eigenvalues of ``M`` lie in one if and only if some
+``X > 0`` makes its characteristic matrix negative definite. Each gets a certificate, an
+equality with a closed feasible set:
 
 * decay: ``(M + a I) X + X (M + a I)' + N N' = 0``;
 * damping (``theta = arccos(zeta)``):
@@ -42,7 +56,9 @@ from mackopt.errors import RequirementError
 
 __all__ = [
     "POLE_KINDS",
+    "POLYNOMIAL_MAX_ORDER",
     "PoleRequirement",
+    "PolynomialRegion",
     "RegionCertificate",
     "certificates",
     "region_violation",
@@ -183,6 +199,7 @@ class RegionCertificate:
     residual: ca.SX
     scale: float
     params: ca.SX  # the diagonal scaling D
+    lower, upper = 0.0, 0.0  # the residual is an equality
 
     @property
     def size(self) -> int:
@@ -242,12 +259,115 @@ class RegionCertificate:
         return X
 
 
-def certificates(req: PoleRequirement, M: ca.SX, scale: float) -> list[RegionCertificate]:
-    """One certificate per region of ``req`` on the symbolic square matrix ``M``; ``scale``
-    (rad/s): a typical pole magnitude, by which the residuals are normalized."""
+# largest matrix whose decay and disk regions are imposed through its characteristic
+# polynomial (Hurwitz determinants up to order 2 * POLYNOMIAL_MAX_ORDER - 1 are formed
+# symbolically; beyond that, and for larger matrices, the certificates are used)
+POLYNOMIAL_MAX_ORDER = 6
+
+
+def _characteristic_coefficients(M: ca.SX) -> list:
+    """Coefficients ``c_0 .. c_n`` (ascending powers, ``c_n = 1``) of ``det(s I - M)``, by
+    the Faddeev-LeVerrier recursion (exact polynomials in the entries of ``M``)."""
     n = M.shape[0]
+    c: list = [None] * (n + 1)
+    c[n] = ca.SX(1.0)
+    Mk = ca.SX(n, n)
+    for k in range(1, n + 1):
+        Mk = ca.mtimes(M, Mk) + c[n - k + 1] * ca.SX.eye(n)
+        c[n - k] = -ca.trace(ca.mtimes(M, Mk)) / k
+    return c
+
+
+def _mapped_polynomial(region: str, v: float, c: list, scale: float) -> list:
+    """Coefficients (ascending) of a polynomial whose roots are in the closed left
+    half-plane exactly when the roots of ``sum c_i s^i`` are in the region: for the disk
+    ``|s| <= v``, ``(1 - w)^n p(v (1 + w)/(1 - w)) / v^n``; for the half-plane
+    ``Re(s) <= -v``, ``p(sigma t - v) / sigma^n`` with ``sigma = max(v, scale)``."""
+    n = len(c) - 1
+    P = np.polynomial.polynomial
+    out = [ca.SX(0.0) for _ in range(n + 1)]
+    for i in range(n + 1):
+        if region == "disk":
+            basis = P.polymul(P.polypow([1.0, 1.0], i), P.polypow([1.0, -1.0], n - i))
+            f = v ** (i - n)
+        else:
+            sig = max(v, scale)
+            basis = P.polypow([-v / sig, 1.0], i)  # ((s + v)/sig - v/sig)^i in t
+            f = sig ** (i - n)
+        for k, b in enumerate(np.atleast_1d(basis)):
+            if b != 0:
+                out[k] = out[k] + f * b * c[i]
+    return out
+
+
+def _hurwitz_minors(a: list) -> list:
+    """The Lienard-Chipart determinants ``Delta_{m-1}, Delta_{m-3}, ...`` (down to order
+    2) of the real polynomial with ascending coefficients ``a`` of degree ``m``: with all
+    coefficients positive, the polynomial is Hurwitz exactly when these are positive."""
+    m = len(a) - 1
+    d = a[::-1]  # descending: d_0 s^m + d_1 s^(m-1) + ...
+
+    def coef(k: int):
+        return d[k] if 0 <= k <= m else 0.0
+
     out = []
+    for order in range(m - 1, 1, -2):
+        H = ca.SX(order, order)
+        for i in range(order):
+            for j in range(order):
+                H[i, j] = coef(2 * (j + 1) - (i + 1))
+        out.append(ca.det(H))
+    return out
+
+
+@dataclass
+class PolynomialRegion:
+    """A decay or disk region on a small matrix ``M(theta)``, imposed by inequalities
+    ``g >= 0`` on its characteristic polynomial mapped to the left half-plane (bilinear
+    map for the disk, shift for the decay): every coefficient and the Lienard-Chipart
+    Hurwitz determinants, each divided by its value for the polynomial with all roots at
+    the region's centre. No unknowns; at a bound reached by one real pole or one complex
+    pair, a single constraint is active with a nonzero gradient, so IPOPT converges onto
+    it as onto a simple bound."""
+
+    region: str
+    value: float
+    n: int
+    residual: ca.SX  # g(theta) >= 0
+
+    unknowns = ca.SX(0, 1)
+    params = ca.SX(0, 1)
+    lower, upper = 0.0, np.inf
+
+    def warm(self, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """No unknowns or scalings."""
+        return np.zeros(0), np.zeros(0)
+
+
+def _polynomial_region(region: str, v: float, M: ca.SX, scale: float) -> PolynomialRegion:
+    n = M.shape[0]
+    a = _mapped_polynomial(region, v, _characteristic_coefficients(M), scale)
+    ref = np.polynomial.polynomial.polypow([1.0, 1.0], n)  # all roots at -1
+    rows = [a[k] / ref[k] for k in range(n + 1)]
+    ref_minors = [float(ca.evalf(x)) for x in _hurwitz_minors([ca.SX(r) for r in ref])]
+    rows += [x / r for x, r in zip(_hurwitz_minors(a), ref_minors, strict=True)]
+    return PolynomialRegion(region, v, n, ca.vertcat(*rows))
+
+
+def certificates(
+    req: PoleRequirement, M: ca.SX, scale: float
+) -> list[RegionCertificate | PolynomialRegion]:
+    """One certificate per region of ``req`` on the symbolic square matrix ``M``; ``scale``
+    (rad/s): a typical pole magnitude, by which the residuals are normalized. The decay and
+    disk regions of a matrix of order <= ``POLYNOMIAL_MAX_ORDER`` are imposed through its
+    characteristic polynomial (:class:`PolynomialRegion`), the others by an LMI-region
+    certificate (:class:`RegionCertificate`)."""
+    n = M.shape[0]
+    out: list[RegionCertificate | PolynomialRegion] = []
     for region, v in req.regions():
+        if region in ("decay", "disk") and 0 < n <= POLYNOMIAL_MAX_ORDER:
+            out.append(_polynomial_region(region, v, M, scale))
+            continue
         k = 2 * n if region == "damping" else n
         lv = ca.SX.sym(f"L_{req.name}_{region}", n * (n + 1) // 2)
         nv = ca.SX.sym(f"N_{req.name}_{region}", k * (k + 1) // 2)
