@@ -26,6 +26,7 @@ __all__ = [
     "MarginError",
     "ProblemError",
     "ReportError",
+    "StaleRecordsError",
 ]
 
 
@@ -118,3 +119,13 @@ class ProblemError(MackoptError, ValueError):
 class ReportError(MackoptError, ValueError):
     """A report or comparison that cannot be made: no controller, unreadable or
     incompatible result files..."""
+
+
+# ---------------------------------------------------------------------------- records
+
+
+class StaleRecordsError(MackoptError, ValueError):
+    """Resuming refused: the records in an output directory were made by other software
+    versions (or their versions are unknown). The message says what changed and how to go
+    on: ``--fresh`` (``fresh=True``) starts afresh, ``--resume-anyway``
+    (``resume_anyway=True``) keeps the records."""

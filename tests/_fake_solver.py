@@ -12,6 +12,7 @@ import os
 import time
 import uuid
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -32,8 +33,10 @@ class FakeFactory:
 
     ``raise_on``: starts whose solve raises; ``crash_on``: starts whose solve kills the
     worker process (only outside the main process); ``verify_below``: objectives below it
-    are "verified"; ``build_error``: the constructor raises; ``calls``: start indices
-    solved (in-process runs only).
+    are "verified"; ``build_error``: the constructor raises; ``hold_on``: pairs
+    ``(start, attempts)``: the first ``attempts`` solves of that start (in a worker process)
+    write ``hold_dir/start_<k>.<attempt>.pid`` holding the worker's pid and wait 60 s, to be
+    killed from outside; ``calls``: start indices solved (in-process runs only).
     """
 
     raise_on: tuple[int, ...] = ()
@@ -41,6 +44,8 @@ class FakeFactory:
     delay: float = 0.0
     verify_below: float = 2.0
     build_error: str | None = None
+    hold_on: tuple[tuple[int, int], ...] = ()
+    hold_dir: str | None = None
     calls: list = field(default_factory=list)
 
     def __call__(self, problem) -> FakeSolver:
@@ -59,6 +64,19 @@ class FakeSolver:
         self.build_id = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
         self._k: int | None = None
 
+    def _hold(self, k: int | None) -> None:
+        holds = dict(self.f.hold_on)
+        if k not in holds or multiprocessing.parent_process() is None:
+            return
+        d = Path(self.f.hold_dir)
+        attempt = len(list(d.glob(f"start_{k}.*.pid"))) + 1
+        if attempt > holds[k]:
+            return
+        tmp = d / f"start_{k}.{attempt}.tmp"
+        tmp.write_text(str(os.getpid()))
+        os.replace(tmp, d / f"start_{k}.{attempt}.pid")
+        time.sleep(60.0)  # killed before this ends
+
     def initial_point(self, k: int, seed: int) -> np.ndarray:
         self._k = k
         return np.random.default_rng([seed, k]).normal(size=self.n)
@@ -68,6 +86,7 @@ class FakeSolver:
         self.f.calls.append(k)
         if self.f.delay:
             time.sleep(self.f.delay)
+        self._hold(k)
         if k in self.f.crash_on:
             if multiprocessing.parent_process() is None:
                 raise RuntimeError("FakeSolver refuses to kill the main process")

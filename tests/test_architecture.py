@@ -28,6 +28,7 @@ FLOORS: tuple[tuple[str, float], ...] = (
     ("mackopt._env", 0),
     ("mackopt._dask", 0),
     ("mackopt._progress", 0),
+    ("mackopt.records", 0),
     ("mackopt.formats", 1),
     # the stages, side by side; inside flow: its root < stability theory < NS solver
     ("mackopt.flow", 2.0),

@@ -18,6 +18,7 @@ __all__ = [
     "positive_int",
     "seed_int",
     "add_log_args",
+    "add_resume_args",
     "log_level",
     "cli_logging",
 ]
@@ -52,6 +53,21 @@ def seed_int(text: str) -> int:
     if v < 0:
         raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
     return v
+
+
+def add_resume_args(p: argparse.ArgumentParser) -> None:
+    """``--fresh`` and ``--resume-anyway`` of a command that resumes its output directory."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--fresh",
+        action="store_true",
+        help="remove the earlier records in the output directory and start afresh",
+    )
+    g.add_argument(
+        "--resume-anyway",
+        action="store_true",
+        help="resume records made with other software versions (default: refused)",
+    )
 
 
 # ---------------------------------------------------------------------------- logging

@@ -24,6 +24,7 @@ import numpy as np
 from mackopt._plot import panels, save
 from mackopt.analysis.fields import evaluate_fields_file, write_fields
 from mackopt.analysis.flowdata import evaluate_file, write_evaluation
+from mackopt.cli.common import add_resume_args
 from mackopt.errors import FlowError
 from mackopt.flow.case import off_design_case, paper_case, time_scale
 from mackopt.flow.ns.impulse import (
@@ -306,6 +307,7 @@ def add_flow(sub: Any) -> None:
         help="output directory (default results/flow-CASE-PROFILE[-U+P][-rho+P])",
     )
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    add_resume_args(p)  # responses, resolvent, impulse: their records in DIR
     p.set_defaults(handler=_flow)
 
 
@@ -417,6 +419,8 @@ def _flow(args: argparse.Namespace) -> int:
             jobs=args.jobs,
             fields=args.fields,
             scheduler=args.scheduler,
+            fresh=args.fresh,
+            resume_anyway=args.resume_anyway,
         )
         doc = {"base": summary, "sweep": info, "outputs": model.outputs, "inputs": model.inputs}
     if args.json:
@@ -564,7 +568,15 @@ def _git_commit() -> str | None:
 def _flow_impulse(args, model, omegas, out: Path, summary: dict, log) -> int:
     """The ``impulse`` action: CN run, DATA files of both set-ups, responses.npz."""
 
-    path = run_impulse(model, args.dt, args.samples, out, args.checkpoint_every)
+    path = run_impulse(
+        model,
+        args.dt,
+        args.samples,
+        out,
+        args.checkpoint_every,
+        fresh=args.fresh,
+        resume_anyway=args.resume_anyway,
+    )
     imp = load_impulse(path)
     d = path.parent
     files = [str(path)]
@@ -738,7 +750,16 @@ def _flow_resolvent(args, op, z, omegas, out: Path, log) -> dict:
         "subdomain": {"x": [sub.x_min, sub.x_max], "y": [sub.y_min, sub.y_max]},
     }
     res = run_resolvent_sweep(
-        A, norm, omegas, res_dir, k=args.k, jobs=args.jobs, scheduler=args.scheduler, meta=desc
+        A,
+        norm,
+        omegas,
+        res_dir,
+        k=args.k,
+        jobs=args.jobs,
+        scheduler=args.scheduler,
+        meta=desc,
+        fresh=args.fresh,
+        resume_anyway=args.resume_anyway,
     )
     gains = np.array(res["gains"])
     plot_gain_curve(

@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from mackopt.cli.common import PROG, CliError, positive_int, seed_int
+from mackopt.cli.common import PROG, CliError, add_resume_args, positive_int, seed_int
 from mackopt.problems import load_problem_file
 from mackopt.report.compare import compare_results, compare_table, write_compare
 from mackopt.report.run import write_report
@@ -51,6 +51,7 @@ def _add_batch_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--retry-errors", action="store_true", help="re-run the starts that ended in an error"
     )
+    add_resume_args(p)
     # -q/--quiet (no per-start progress lines) and -v/--verbose: every command's, build_parser
 
 
@@ -108,6 +109,8 @@ def _batch(args: argparse.Namespace) -> tuple[Any, Any, Path, int]:
         progress=True,  # the "mackopt" logger: -q (WARNING) drops the per-start lines
         solver_factory=args.solver_factory,
         retry_errors=args.retry_errors,
+        fresh=args.fresh,
+        resume_anyway=args.resume_anyway,
     )
     return pf, result, out, seed
 
@@ -143,6 +146,8 @@ def _synth(args: argparse.Namespace) -> int:
             "errors": s["errors"],
             "ran_away": s.get("ran_away", 0),
             "resumed": s["resumed"],
+            "crashed": s.get("crashed", []),
+            "rerun_after_crash": s.get("rerun_after_crash", []),
             "wall_time_s": s["wall_time_s"],
             "seed": seed,
             "backend": s["backend"],
@@ -169,6 +174,10 @@ def _fmt(v: Any) -> str:
     return f"{v:.6g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else str(v)
 
 
+def _starts(ks: Any) -> str:
+    return ", ".join(f"start {k}" for k in ks) if ks else "none"
+
+
 def _summary_text(pf: Any, result: Any, out: Path) -> str:
     """A readable report of a finished batch."""
     import numpy as np
@@ -182,6 +191,12 @@ def _summary_text(pf: Any, result: Any, out: Path) -> str:
         f"[{s['backend']}]",
         f"  results in {out}/",
     ]
+    if s.get("crashed") or s.get("rerun_after_crash"):
+        lines.append(
+            "  worker processes died: "
+            + f"crashed (recorded as errors): {_starts(s.get('crashed'))}; "
+            + f"run again: {_starts(s.get('rerun_after_crash'))}"
+        )
     best = result.best_verified or result.best_unverified
     if best is None:
         lines.append("no start produced a controller")

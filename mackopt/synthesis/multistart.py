@@ -15,11 +15,20 @@ and keeps the best verified controller, like systune's ``RandomStart``:
   solver cached per worker process, keyed by the problem fingerprint);
 * with ``out_dir``, each finished start is written at once, atomically, to
   ``out_dir/starts/start_0007.json``; ``out_dir/batch.json`` holds the fingerprint of
-  the problem, seed, initial controllers and solver, and rerunning the same batch
-  resumes it: finished starts are loaded, not re-run. ``out_dir/summary.json`` is
-  written at the end;
-* an exception in a start, or a worker process dying in it, costs that start only: its
-  record gets ``status = "error"`` and the message.
+  the problem (its solver options included), seed, initial controllers and solver, and
+  the software versions (:func:`batch_versions`: mackopt, casadi, IPOPT, python-control,
+  numpy, scipy); rerunning the same batch resumes it: finished starts are loaded, not
+  re-run. Another batch in the directory is a :class:`BatchError`, other software
+  versions a :class:`~mackopt.errors.StaleRecordsError` naming what changed
+  (``fresh=True`` starts afresh, ``resume_anyway=True`` keeps the records); an
+  unreadable record is renamed ``*.corrupt`` with a warning and its start re-run.
+  ``out_dir/summary.json`` is written at the end;
+* an exception in a start costs that start only: its record gets ``status = "error"``
+  and the message. A worker process that dies (killed, or crashing in a start) breaks
+  the pool: the starts it had in flight are run again one at a time in a fresh
+  one-worker pool (their records get ``rerun_after_crash``), the one that kills its
+  worker again is recorded as crashed (``status = "error"``, ``crashed``), and the batch
+  goes on; the summary lists both (``crashed``, ``rerun_after_crash``).
 
 Problems are sent to workers as bytes (:func:`encode_problem`): python-control's
 StateSpace objects, used for requirement weights, do not pickle by themselves.
@@ -28,8 +37,10 @@ StateSpace objects, used for requirement weights, do not pickle by themselves.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import dataclasses
 import datetime as _dt
+import functools
 import hashlib
 import io
 import json
@@ -46,15 +57,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import casadi
 import control
 import numpy as np
 
 from mackopt._dask import dask_client, task_tag
 from mackopt._env import environ
 from mackopt._progress import Progress, reporter
-from mackopt.errors import BatchError
+from mackopt.errors import BatchError, StaleRecordsError
 from mackopt.jsonio import write_json_atomic
 from mackopt.lti import ss_matrices
+from mackopt.records import FLAGS, check_versions, set_aside, software_versions
 from mackopt.synthesis import _worker
 from mackopt.synthesis.nlp import SynthesisSolver
 from mackopt.synthesis.requirements import SynthesisProblem
@@ -72,6 +85,8 @@ __all__ = [
     "decode_problem",
     "problem_fingerprint",
     "load_records",
+    "batch_versions",
+    "ipopt_version",
 ]
 
 FORMAT = "mackopt-batch/1"
@@ -156,6 +171,32 @@ def problem_fingerprint(problem: SynthesisProblem) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def ipopt_version() -> str | None:
+    """The version of the IPOPT library that CasADi loads (``"3.14.19"``), or None when it
+    cannot be read (``GetIpoptVersion`` of the ``libipopt`` next to CasADi's plugins)."""
+    here = Path(casadi.__file__).resolve().parent
+    for lib in sorted(here.glob("libipopt*.so*")) + sorted(here.glob("libipopt*.dylib")):
+        try:
+            fn = ctypes.CDLL(str(lib)).GetIpoptVersion
+        except (OSError, AttributeError):
+            continue
+        v = [ctypes.c_int(), ctypes.c_int(), ctypes.c_int()]
+        fn(*(ctypes.byref(x) for x in v))
+        return ".".join(str(x.value) for x in v)
+    return None
+
+
+def batch_versions() -> dict[str, str]:
+    """The software versions stored with a batch's records and checked on resume: mackopt,
+    casadi, IPOPT, python-control, numpy, scipy (:func:`mackopt.records.software_versions`)."""
+    return dict(_batch_versions())
+
+
+@functools.cache
+def _batch_versions() -> dict[str, str]:
+    return software_versions(("casadi", "control", "numpy", "scipy"), {"ipopt": ipopt_version()})
+
+
 # ---------------------------------------------------------------------------- results
 
 
@@ -168,7 +209,9 @@ class BatchResult:
     when no start verified; ``best_unverified``: the unverified successful record with the
     lowest objective (None if there is none). ``best`` is ``best_verified``.
     ``summary``: ``starts``, ``succeeded`` (ran without an exception), ``verified``,
-    ``errors``, ``resumed``, ``wall_time_s``, ... (see :func:`run_batch`).
+    ``errors``, ``resumed``, ``wall_time_s``, ``crashed`` (starts whose worker process
+    died twice), ``rerun_after_crash`` (starts run again after a worker died),
+    ... (see :func:`run_batch`).
     """
 
     records: list[dict]
@@ -266,34 +309,77 @@ class _Store:
         self.meta = meta
         self.log = log
 
-    def open(self) -> None:
+    def open(self, fresh: bool = False, resume_anyway: bool = False) -> None:
+        """Create the directory's ``batch.json`` or check the one there: another batch is a
+        :class:`BatchError`, other software versions a
+        :class:`~mackopt.errors.StaleRecordsError` (unless ``resume_anyway``); ``fresh``
+        removes the records there first."""
         if self.dir is None:
             return
         path = self.dir / "batch.json"
+        if fresh:
+            self.clear()
+        old = None
         if path.exists():
             try:
                 old = json.loads(path.read_text(encoding="utf-8"))
-            except (OSError, json.JSONDecodeError) as exc:
-                raise BatchError(
-                    f"{path} is unreadable ({exc}); delete it or use another dir"
-                ) from None
+                if not isinstance(old, dict):
+                    raise ValueError("not a JSON object")
+            except (OSError, ValueError) as exc:
+                if list((self.dir / "starts").glob("start_*.json")) and not resume_anyway:
+                    raise StaleRecordsError(
+                        f"{path} is unreadable ({exc}): the software versions of the records "
+                        f"in {self.dir} are unknown: {FLAGS}"
+                    ) from None
+                set_aside(path, str(exc), self.log)
+                old = None
+        if old is not None:
             if old.get("fingerprint") != self.meta["fingerprint"]:
-                parts = [
-                    name
-                    for name in ("problem_fingerprint", "seed", "initial", "solver")
-                    if old.get(name) != self.meta.get(name)
-                ]
-                what = ", ".join(p.replace("_fingerprint", "") for p in parts) or "fingerprint"
-                raise BatchError(
-                    f"{self.dir} holds the results of a different batch (differs in: {what}; "
-                    f"problem there: {old.get('problem')!r}); use another output directory "
-                    "or delete it"
-                )
+                raise BatchError(self._other_batch(old))
+            accepted = check_versions(
+                self.dir,
+                old.get("versions"),
+                self.meta["versions"],
+                resume_anyway=resume_anyway,
+                log=self.log,
+            )
             meta = {**old, **self.meta, "created": old.get("created", _now())}
+            if accepted:
+                meta["earlier_versions"] = [*old.get("earlier_versions", []), old.get("versions")]
         else:
             meta = {**self.meta, "created": _now()}
         meta["updated"] = _now()
         write_json_atomic(path, meta)
+
+    def _other_batch(self, old: dict) -> str:
+        parts = [
+            name
+            for name in ("problem_fingerprint", "seed", "initial", "solver")
+            if old.get(name) != self.meta.get(name)
+        ]
+        what = ", ".join(p.replace("_fingerprint", "") for p in parts) or "fingerprint"
+        if "options" in old and "problem_fingerprint" in parts:
+            changed = [
+                f"{k} {old['options'].get(k)!r} there, {v!r} here"
+                for k, v in self.meta["options"].items()
+                if old["options"].get(k) != v and k != "print_level"
+            ]
+            if changed:
+                what += " (solver options: " + "; ".join(changed) + ")"
+        return (
+            f"{self.dir} holds the results of a different batch (differs in: {what}; "
+            f"problem there: {old.get('problem')!r}); use another output directory or start "
+            "afresh with --fresh"
+        )
+
+    def clear(self) -> None:
+        """Remove the batch's files (``--fresh``): its records, batch.json, summary.json."""
+        if self.dir is None:
+            return
+        starts = self.dir / "starts"
+        for p in [*starts.glob("start_*.json"), self.dir / "batch.json", self.dir / "summary.json"]:
+            p.unlink(missing_ok=True)
+        self.log(f"starting afresh in {self.dir} (--fresh): its earlier records are removed")
 
     def finished(self, n_starts: int, retry_errors: bool) -> dict[int, dict]:
         if self.dir is None:
@@ -302,17 +388,17 @@ class _Store:
         for path in sorted((self.dir / "starts").glob("start_*.json")):
             try:
                 rec = json.loads(path.read_text(encoding="utf-8"))
-            except (OSError, json.JSONDecodeError) as exc:
-                self.log(
-                    f"warning: ignoring unreadable record {path} ({exc}); re-running it",
-                    logging.WARNING,
-                )
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+                set_aside(path, f"{type(exc).__name__}: {exc}", self.log)
                 continue
             k = rec.get("start") if isinstance(rec, dict) else None
             if not isinstance(k, int) or rec.get("batch_fingerprint") != self.meta["fingerprint"]:
                 self.log(f"warning: ignoring {path}: not a record of this batch", logging.WARNING)
                 continue
-            if rec.get("status") not in ("ok", "error") or not 0 <= k < n_starts:
+            if not 0 <= k < n_starts:
+                continue
+            if rec.get("status") not in ("ok", "error") or path != record_path(self.dir, k):
+                set_aside(path, f"not a finished record of start {k}", self.log)
                 continue
             if rec["status"] == "error" and retry_errors:
                 continue
@@ -468,9 +554,11 @@ def _new_pool(ctx, n: int, payload: bytes, factory: Callable) -> ProcessPoolExec
 
 def _crash_record(task: _Task, seed: int, exc: BaseException) -> dict:
     k, _, origin = task
-    return _error_record(
+    rec = _error_record(
         k, origin, seed, f"the worker process died while running this start ({exc})"
     )
+    rec["crashed"] = True
+    return rec
 
 
 def _run_pool(
@@ -547,6 +635,7 @@ def _run_isolated(ctx, payload, suspects: list[_Task], seed, factory, sink: _Sin
             fut = pool.submit(_worker.pool_task, task[0], task[1], seed, task[2])
             try:
                 rec = fut.result()
+                rec["rerun_after_crash"] = True
             except BrokenProcessPool as exc:
                 rec = _crash_record(task, seed, exc)
                 sink.crashes += 1
@@ -554,6 +643,7 @@ def _run_isolated(ctx, payload, suspects: list[_Task], seed, factory, sink: _Sin
                 pool = None
             except Exception as exc:
                 rec = _error_record(task[0], task[2], seed, f"{type(exc).__name__}: {exc}")
+                rec["rerun_after_crash"] = True
             sink(rec)
             if sink.crashes >= _MAX_BLIND_CRASHES and sink.successes == 0:
                 raise BatchError(
@@ -659,6 +749,8 @@ def run_batch(
     progress: bool | Callable[[str], None] | None = True,
     solver_factory: Callable[[SynthesisProblem], Any] | None = None,
     retry_errors: bool = False,
+    fresh: bool = False,
+    resume_anyway: bool = False,
 ) -> BatchResult:
     """Run ``n_starts`` solves of ``problem`` and return the records and the best one.
 
@@ -695,6 +787,12 @@ def run_batch(
         It must be picklable (a module-level class or function) for jobs > 1 and Dask.
     retry_errors:
         On resume, re-run the starts whose record has ``status = "error"``.
+    fresh:
+        Remove the records in ``out_dir`` and start afresh (``--fresh``).
+    resume_anyway:
+        Resume records made with other software versions (:func:`batch_versions`) instead
+        of refusing them with :class:`~mackopt.errors.StaleRecordsError`
+        (``--resume-anyway``).
     """
     t_start = time.perf_counter()
     if isinstance(n_starts, bool) or not isinstance(n_starts, (int, np.integer)) or n_starts < 1:
@@ -726,10 +824,14 @@ def run_batch(
         "initial": init_digest,
         "n_initial": len(thetas),
         "solver": solver_name,
+        "options": json.loads(json.dumps(dataclasses.asdict(problem.options), default=repr)),
+        "versions": batch_versions(),
         "n_starts": n_starts,
     }
+    if fresh and resume_anyway:
+        raise BatchError("fresh and resume_anyway exclude each other (--fresh, --resume-anyway)")
     store = _Store(out_dir, meta, log)
-    store.open()
+    store.open(fresh=fresh, resume_anyway=resume_anyway)
     records = store.finished(n_starts, retry_errors)
     n_resumed = len(records)
     if n_resumed:
@@ -772,6 +874,8 @@ def run_batch(
         "verified": n_verified,
         "errors": sum(1 for r in recs if r.get("status") == "error"),
         "ran_away": sum(1 for r in recs if ran_away(r)),
+        "crashed": [r["start"] for r in recs if r.get("crashed")],
+        "rerun_after_crash": [r["start"] for r in recs if r.get("rerun_after_crash")],
         "resumed": n_resumed,
         "ran": len(sink.ran_records),
         "wall_time_s": wall,

@@ -30,6 +30,7 @@ import json
 import logging
 import os
 import time
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -42,6 +43,7 @@ from mackopt.flow.ns.sweep import SweepModel
 from mackopt.flow.ns.timestep import bilinear_samples, impulse_responses
 from mackopt.formats.identdata import IdentData
 from mackopt.formats.responses import save_responses as _save_frd
+from mackopt.records import check_versions, set_aside, software_versions
 
 __all__ = [
     "run_impulse",
@@ -75,6 +77,8 @@ def run_impulse(
     checkpoint_every: int = 100,
     log: Callable[[str], None] | None = None,
     ordering: str = "NATURAL",
+    fresh: bool = False,
+    resume_anyway: bool = False,
 ) -> Path:
     """CN impulse responses of ``model`` (inputs w, u; all outputs), ``n_samples`` samples
     ``dt`` apart, into ``out/impulse/impulse.npz``; resumes from ``out/impulse/state.npz``
@@ -83,11 +87,19 @@ def run_impulse(
     ``mackopt.flow.ns.impulse`` at INFO (``log=False``: none); the progress of the steps
     (every 100 samples at most, with the elapsed time and an estimate of the time left):
     ``"  CN sample ..."`` lines to ``log``, else the ``"CN step ..."`` lines of the logger
-    ``mackopt.flow.ns.timestep``. Returns the path of ``impulse.npz``."""
+    ``mackopt.flow.ns.timestep``. Both files carry the software versions
+    (:func:`mackopt.records.software_versions`): resuming or reading back a run of other
+    versions raises :class:`~mackopt.errors.StaleRecordsError` unless ``resume_anyway``;
+    ``fresh`` discards both files first; an unreadable file is set aside (``*.corrupt``)
+    with a warning and the run starts from the last good state. Returns the path of
+    ``impulse.npz``."""
+    if fresh and resume_anyway:
+        raise FlowError("--fresh and --resume-anyway exclude each other")
     say = reporter(log, logger)
     d = Path(out) / IMPULSE_DIR
     d.mkdir(parents=True, exist_ok=True)
     fp = model.fingerprint()
+    versions = software_versions()
     meta = {
         "fingerprint": fp,
         "dt": float(dt),
@@ -100,23 +112,36 @@ def run_impulse(
         "probe_x": model.probe_x.tolist(),
         "sensor_x": model.sensor_x,
         "n": int(model.A.shape[0]),
+        "versions": versions,
     }
     done = d / RESULT
+    spath = d / STATE
+    if fresh:
+        for f in (done, spath):
+            f.unlink(missing_ok=True)
+        say(f"starting afresh in {d} (--fresh): its earlier records are removed")
     if done.exists():
-        prev = load_impulse(done)
-        if prev["fingerprint"] == fp and prev["dt"] == dt and prev["Y"].shape[-1] >= n_samples:
+        prev = _read_checked(done, say, load_impulse)
+        if (
+            prev is not None
+            and prev["fingerprint"] == fp
+            and prev["dt"] == dt
+            and prev["Y"].shape[-1] >= n_samples
+        ):
+            old = json.loads(str(prev["meta"])).get("versions") if "meta" in prev else None
+            check_versions(done, old, versions, resume_anyway=resume_anyway, log=say)
             say(f"impulse responses read from {done}")
             return done
     resume = None
-    spath = d / STATE
-    if spath.exists():
-        with np.load(spath) as s:
-            m = json.loads(str(s["meta"]))
-            if m["fingerprint"] == fp and m["dt"] == float(dt) and int(s["k"]) < n_samples:
-                resume = (int(s["k"]), np.array(s["q"]), np.array(s["Y"]))
-                say(f"resuming the impulse run at sample {resume[0]} from {spath}")
-            else:
-                say(f"{spath} belongs to another model or dt: starting afresh")
+    s = _read_checked(spath, say, _load_state) if spath.exists() else None
+    if s is not None:
+        m = s["meta"]
+        if m["fingerprint"] == fp and m["dt"] == float(dt) and s["k"] < n_samples:
+            check_versions(spath, m.get("versions"), versions, resume_anyway=resume_anyway, log=say)
+            resume = (s["k"], s["q"], s["Y"])
+            say(f"resuming the impulse run at sample {resume[0]} from {spath}")
+        else:
+            say(f"{spath} belongs to another model or dt: starting afresh")
 
     def checkpoint(k: int, q: np.ndarray, Y: np.ndarray) -> None:
         _save(spath, k=k, q=q, Y=Y, meta=json.dumps(meta))
@@ -176,10 +201,31 @@ def run_impulse(
     return done
 
 
+def _load_state(path: Path) -> dict:
+    """The checkpoint ``state.npz``: ``k``, ``q``, ``Y`` and its ``meta`` (a dict)."""
+    with np.load(path, allow_pickle=False) as s:
+        return {
+            "k": int(s["k"]),
+            "q": np.array(s["q"]),
+            "Y": np.array(s["Y"]),
+            "meta": json.loads(str(s["meta"])),
+        }
+
+
+def _read_checked(path: Path, say: Callable[..., None], read: Callable[[Path], dict]):
+    """``read(path)``, or None with the file set aside and a warning when it is unreadable
+    (half-written, truncated, not an archive of this run)."""
+    try:
+        return read(path)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        set_aside(path, f"{type(exc).__name__}: {exc}", say)
+        return None
+
+
 def load_impulse(path: str | Path) -> dict:
     """``impulse.npz`` as a dict (names as lists of str, case/profile/fingerprint as str)."""
-    with np.load(path) as d:
-        r = {k: d[k] for k in d.files if k != "q_last"}
+    with np.load(path, allow_pickle=False) as d:
+        r = {k: np.array(d[k]) for k in d.files if k != "q_last"}
     for k in ("outputs", "inputs", "sensor_names"):
         r[k] = [str(s) for s in r[k]]
     for k in ("case", "profile", "fingerprint"):

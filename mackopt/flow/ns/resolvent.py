@@ -226,7 +226,10 @@ def resolvent_gain(
         return s * (PT @ lu.solve(np.asarray(y, dtype=complex), trans="H"))
 
     Mop = spl.LinearOperator((m, m), matvec=apply, dtype=complex)
-    vals, vecs = spl.eigsh(Mop, k=k, which="LM", tol=tol)
+    # a fixed start vector: the gains do not depend on earlier ARPACK calls in the process,
+    # so a resumed sweep reproduces an uninterrupted one bit for bit
+    v0 = np.random.default_rng(m).standard_normal(m).astype(complex)
+    vals, vecs = spl.eigsh(Mop, k=k, which="LM", tol=tol, v0=v0)
     order = np.argsort(-vals)
     vals, vecs = vals[order], vecs[:, order]
     t2 = time.perf_counter()

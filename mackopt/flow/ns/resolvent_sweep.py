@@ -121,6 +121,8 @@ def run_resolvent_sweep(
     meta: dict | None = None,
     tol: float = 1e-12,
     ordering: str = "NATURAL",
+    fresh: bool = False,
+    resume_anyway: bool = False,
 ) -> dict:
     """The ``k`` leading resolvent gains at each of ``omegas`` [U_inf/delta0*] into ``out``
     (see the module doc): ``jobs`` worker processes (1: in this process; each holds one
@@ -129,7 +131,9 @@ def run_resolvent_sweep(
     line per finished frequency with the elapsed time and an estimate of the time left (to
     ``log`` if given, else the logger ``mackopt.flow.ns.resolvent_sweep`` at INFO;
     ``log=False``: none); frequencies already in ``out`` are skipped and a directory
-    of another model is an error. ``meta``: JSON-able description kept in ``meta.json``.
+    of another model is an error, one of other software versions too unless
+    ``resume_anyway`` (``fresh``: remove its records first; :func:`mackopt.records.check_versions`).
+    ``meta``: JSON-able description kept in ``meta.json``.
     Returns every frequency of ``out`` (sorted): ``omegas``, ``gains`` (n, k), ``t_lu``,
     ``t_arpack``, ``n_apply``, and ``computed``, ``skipped``, ``time_s``."""
     if int(jobs) < 1:
@@ -140,6 +144,7 @@ def run_resolvent_sweep(
     out = Path(out)
     om = check_omegas(omegas)
     fp = _fingerprint(A, norm, k, tol)
+    say = reporter(log, logger)
     prepare_dir(
         out,
         {
@@ -150,11 +155,13 @@ def run_resolvent_sweep(
             "tol": tol,
             **(meta or {}),
         },
+        fresh=fresh,
+        resume_anyway=resume_anyway,
+        log=say,
     )
-    done = done_files(out, fp, "g")
+    done = done_files(out, fp, "g", log=say)
     todo = [float(w) for w in om if not has_frequency(done, w)]
     skipped = [float(w) for w in om if has_frequency(done, w)]
-    say = reporter(log, logger)
     t0 = time.perf_counter()
     prog = Progress(len(todo), start=t0)
     say(

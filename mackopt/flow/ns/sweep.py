@@ -36,6 +36,7 @@ import json
 import logging
 import os
 import time
+import zipfile
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -48,7 +49,7 @@ import scipy.sparse as sp
 from mackopt._dask import dask_map
 from mackopt._env import limit_worker_threads
 from mackopt._progress import Progress, reporter
-from mackopt.errors import FlowError
+from mackopt.errors import FlowError, StaleRecordsError
 from mackopt.flow.ns.forcing import (
     PAPER_BU,
     PAPER_BW,
@@ -59,6 +60,8 @@ from mackopt.flow.ns.forcing import (
 )
 from mackopt.flow.ns.resolvent import conservative_to_primitive
 from mackopt.flow.ns.responses import frequency_response
+from mackopt.jsonio import write_json_atomic
+from mackopt.records import FLAGS, check_versions, set_aside, software_versions
 
 logger = logging.getLogger(__name__)
 
@@ -405,55 +408,139 @@ def _prepare_fields(model: SweepModel, out: Path, fp: str) -> str:
     return ffp
 
 
-def prepare_dir(out: Path, meta: dict) -> None:
+def prepare_dir(
+    out: Path,
+    meta: dict,
+    *,
+    fresh: bool = False,
+    resume_anyway: bool = False,
+    log: Callable[..., None] | None = None,
+) -> None:
     """Create the sweep directory ``out`` (``meta.json`` from ``meta``, which holds the
-    ``fingerprint`` of the model) or check that it holds the same model (FlowError naming
-    both otherwise). Shared by the response and the resolvent sweeps."""
+    ``fingerprint`` of the model, plus the software versions) or check that it holds the
+    same model (FlowError naming both otherwise) made with the same versions
+    (:class:`~mackopt.errors.StaleRecordsError` unless ``resume_anyway``). ``fresh``: remove
+    the earlier records first. An unreadable ``meta.json`` is set aside with a warning.
+    Shared by the response and the resolvent sweeps."""
+    if fresh and resume_anyway:
+        raise FlowError("--fresh and --resume-anyway exclude each other")
     fp = meta["fingerprint"]
+    meta = {**meta, "versions": software_versions()}
     out.mkdir(parents=True, exist_ok=True)
     (out / FREQ_DIR).mkdir(exist_ok=True)
+    if fresh:
+        clear_dir(out, log)
     meta_path = out / META
+    old = None
     if meta_path.exists():
-        old = json.loads(meta_path.read_text())
+        try:
+            old = json.loads(meta_path.read_text())
+            if not isinstance(old, dict):
+                raise ValueError("not a JSON object")
+        except (OSError, ValueError) as exc:
+            has_records = any(not _is_tmp(f) for f in (out / FREQ_DIR).glob("*.npz"))
+            if has_records and not resume_anyway:
+                raise StaleRecordsError(
+                    f"{meta_path} is unreadable ({exc}): the software versions of the records "
+                    f"in {out} are unknown: {FLAGS}"
+                ) from None
+            set_aside(meta_path, str(exc), log)
+            old = None
+    if old is not None:
         if old.get("fingerprint") != fp:
             raise FlowError(
                 f"{out} holds a sweep of another model (case {old.get('case')!r}, profile "
                 f"{old.get('profile')!r}, fingerprint {str(old.get('fingerprint'))[:12]}); "
                 f"this one is case {meta.get('case')!r}, profile {meta.get('profile')!r}, "
-                f"fingerprint {fp[:12]}: use another --out directory or delete it"
+                f"fingerprint {fp[:12]}: use another --out directory or start afresh with "
+                "--fresh"
+            )
+        accepted = check_versions(
+            out, old.get("versions"), meta["versions"], resume_anyway=resume_anyway, log=log
+        )
+        if accepted:
+            earlier = [*old.get("earlier_versions", []), old.get("versions")]
+            write_json_atomic(
+                meta_path, {**old, "versions": meta["versions"], "earlier_versions": earlier}
             )
     else:
-        meta_path.write_text(json.dumps(meta, indent=1))
+        write_json_atomic(meta_path, meta)
 
 
-def _prepare(model: SweepModel, out: Path) -> str:
-    """Create ``out`` or check its fingerprint; returns the fingerprint."""
+def clear_dir(out: Path, log: Callable[..., None] | None = None) -> None:
+    """Remove the records of the sweep directory ``out`` (``--fresh``): its frequency files,
+    ``meta.json``, ``model.npz``, ``responses.npz`` and ``fields.npz``."""
+    files = [*(out / FREQ_DIR).glob("*.npz"), *(out / f for f in (META, MODEL, RESPONSES, FIELDS))]
+    for f in files:
+        f.unlink(missing_ok=True)
+    msg = f"starting afresh in {out} (--fresh): its earlier records are removed"
+    if log is None:
+        logger.info(msg)
+    else:
+        log(msg)
+
+
+def _is_tmp(f: Path) -> bool:
+    return f.name.endswith(".tmp.npz")
+
+
+def _prepare(model: SweepModel, out: Path, **kw: Any) -> str:
+    """Create ``out`` or check its fingerprint (``kw``: of :func:`prepare_dir`); returns the
+    fingerprint."""
     fp = model.fingerprint()
-    prepare_dir(out, _meta(model, fp))
+    prepare_dir(out, _meta(model, fp), **kw)
     return fp
 
 
-def done_files(out: Path, fp: str, prefix: str = "w") -> dict[float, Path]:
+def _read_freq(f: Path, log: Callable[..., None] | None) -> tuple[float, str] | None:
+    """``(omega, fingerprint)`` of a frequency file; an unreadable one (half-written,
+    truncated) is set aside with a warning and None returned."""
+    try:
+        with np.load(f, allow_pickle=False) as d:
+            omega, fp = float(d["omega"]), str(d["fingerprint"])
+            for name in d.files:  # every array read in full: a truncated member fails here
+                d[name]
+        return omega, fp
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        set_aside(f, f"{type(exc).__name__}: {exc}", log)
+        return None
+
+
+def done_files(
+    out: Path, fp: str, prefix: str = "w", log: Callable[..., None] | None = None
+) -> dict[float, Path]:
     """``{omega: file}`` of the frequency files ``out/freq/<prefix>_*.npz`` (FlowError when
-    one belongs to another model)."""
+    one belongs to another model). Temporary files of an interrupted write are removed,
+    unreadable files set aside (``*.corrupt``, with a warning): their frequencies are
+    computed again."""
     done = {}
     for f in sorted((out / FREQ_DIR).glob(f"{prefix}_*.npz")):
-        with np.load(f) as d:
-            if str(d["fingerprint"]) != fp:
-                raise FlowError(f"{f} belongs to another model (fingerprint mismatch)")
-            done[float(d["omega"])] = f
+        if _is_tmp(f):
+            f.unlink(missing_ok=True)
+            continue
+        got = _read_freq(f, log)
+        if got is None:
+            continue
+        if got[1] != fp:
+            raise FlowError(f"{f} belongs to another model (fingerprint mismatch)")
+        done[got[0]] = f
     return done
 
 
-def _done_fields(out: Path, ffp: str) -> dict[float, Path]:
+def _done_fields(out: Path, ffp: str, log: Callable[..., None] | None = None) -> dict[float, Path]:
     done = {}
     for f in sorted((out / FREQ_DIR).glob("q_*.npz")):
-        with np.load(f) as d:
-            if str(d["fingerprint"]) != ffp:
-                raise FlowError(
-                    f"{f} holds fields of another model or field map (fingerprint mismatch)"
-                )
-            done[float(d["omega"])] = f
+        if _is_tmp(f):
+            f.unlink(missing_ok=True)
+            continue
+        got = _read_freq(f, log)
+        if got is None:
+            continue
+        if got[1] != ffp:
+            raise FlowError(
+                f"{f} holds fields of another model or field map (fingerprint mismatch)"
+            )
+        done[got[0]] = f
     return done
 
 
@@ -472,6 +559,8 @@ def run_sweep(
     solver: str | None = None,
     fields: bool = False,
     scheduler: Any = None,
+    fresh: bool = False,
+    resume_anyway: bool = False,
 ) -> dict:
     """Sweep ``omegas`` into ``out`` (see the module doc), ``jobs`` worker processes (1: in
     this process), one log line per finished frequency with the elapsed time and an estimate
@@ -484,7 +573,10 @@ def run_sweep(
     responses ``F (i omega I - A)^-1 B`` of the model's :class:`FieldMap`
     (``model.fields``), one ``freq/q_<omega>.npz`` per frequency (complex128, ``n_x n_y
     n_vars n_in 16`` bytes: 2 MB per frequency on the coarse profile with stride 1).
-    Returns ``{"computed": [...], "skipped": [...], "time_s", "path"}`` with
+    The directory's records are checked against the software versions
+    (:func:`mackopt.records.check_versions`): ``fresh`` removes them first,
+    ``resume_anyway`` keeps records of other versions. Returns ``{"computed": [...],
+    "skipped": [...], "time_s", "path"}`` with
     the path of the assembled ``responses.npz`` (and ``"fields"``: the path of
     ``fields.npz`` with ``fields``)."""
     if int(jobs) < 1:
@@ -496,15 +588,15 @@ def run_sweep(
             "fields=True needs a model with a field map (build_model(..., fields=True) or "
             "SweepModel(..., fields=FieldMap(...)))"
         )
-    fp = _prepare(model, out)
+    say = reporter(log, logger)
+    fp = _prepare(model, out, fresh=fresh, resume_anyway=resume_anyway, log=say)
     ffp = _prepare_fields(model, out, fp) if fields else None
-    done = done_files(out, fp)
-    done_q = _done_fields(out, ffp) if fields else {}
+    done = done_files(out, fp, log=say)
+    done_q = _done_fields(out, ffp, log=say) if fields else {}
     todo = [
         w for w in om if not has_frequency(done, w) or (fields and not has_frequency(done_q, w))
     ]
     skipped = [float(w) for w in om if w not in todo]
-    say = reporter(log, logger)
     t0 = time.perf_counter()
     prog = Progress(len(todo), start=t0)
     fshape = model.fields.shape if fields else None
