@@ -65,14 +65,33 @@ def test_subcritical_case_is_globally_stable(gl):
     assert gl.config.mu0 > 0 and gl.config.x_branch == pytest.approx(np.sqrt(68.0))
 
 
+def _resolvent_error_bound(gl, om) -> float:
+    """Normwise forward-error bound of ``C (i omega I - A)^-1 B`` from a backward-stable
+    solve (backward error ``n eps``): ``n eps ||C|| ||x|| cond(i omega I - A)``, the
+    largest over ``+-omega`` (both enter the real form)."""
+    n = gl.A.shape[0]
+    eps = np.finfo(float).eps
+    bound = 0.0
+    for w in np.concatenate([om, -om]):
+        M = 1j * w * np.eye(n) - gl.A
+        x = np.linalg.solve(M, gl.B)
+        kappa = np.linalg.cond(M)
+        bound = max(bound, n * eps * np.linalg.norm(gl.C, 2) * np.linalg.norm(x, 2) * kappa)
+    return bound
+
+
 def test_frequency_response_two_methods(gl):
-    """Dense solve vs modal (measured 2.3e-6 relative: non-normal operator) and vs
+    """Dense solve vs the Schur form (measured 4e-13 to 1.6e-12 relative across OpenBLAS
+    kernels, against the two methods' conditioning bound 2.4e-9; the eigenvector basis of
+    this non-normal operator has condition number ~1e16 and gave 2e-6 to 5.5e-5) and vs
     python-control on the real 2N form (measured 6.9e-14)."""
     om = np.linspace(0.0, 2.0, 9)
     T = gl.frequency_response(om)
     assert T.shape == (9, 2, 2)
     scale = np.max(np.abs(T))
-    assert np.max(np.abs(gl.frequency_response(om, "modal") - T)) < 1e-5 * scale
+    bound = 2 * _resolvent_error_bound(gl, om)  # both methods' errors
+    assert bound < 1e-8 * scale  # the resolvent is well conditioned on this band
+    assert np.max(np.abs(gl.frequency_response(om, "schur") - T)) < bound
     sys = gl.state_space()
     Tc = np.array([sys(1j * w) for w in om])
     assert np.max(np.abs(Tc - T)) < 1e-9 * scale

@@ -166,7 +166,7 @@ def test_frequency_data_h2_matches_lyapunov(chain):
     c = chain["feedback"]
     gl, K, ev = c["gl"], c["K"], c["ev"]
     om = np.linspace(0.0, 8.0, 4001)
-    Tzw, Tzu, Tyw, Tyu = split_response(gl.frequency_response(om, "modal"))
+    Tzw, Tzu, Tyw, Tyu = split_response(gl.frequency_response(om, "schur"))
     fr = evaluate_frequency_response(om, Tzw, Tzu, Tyw, Tyu, K, "feedback")
     assert fr.T_closed.shape == (om.size, 1, 1)
     assert fr.h2_open[0] == pytest.approx(ev.h2_open["z1"], rel=1e-4)
@@ -174,7 +174,7 @@ def test_frequency_data_h2_matches_lyapunov(chain):
     assert ev.hinf_S * (1 - 1e-3) <= fr.peak_S <= ev.hinf_S * (1 + 1e-6)
     # feedforward: S = I, KS = K, and the same agreement
     f = chain["feedforward"]
-    Tzw, Tzu, Tyw, _ = split_response(f["gl"].frequency_response(om, "modal"))
+    Tzw, Tzu, Tyw, _ = split_response(f["gl"].frequency_response(om, "schur"))
     ff = evaluate_frequency_response(om, Tzw, Tzu, Tyw, None, f["K"], "feedforward")
     assert ff.h2_closed[0] == pytest.approx(f["ev"].h2_closed["z1"], rel=1e-4)
     assert np.allclose(ff.S, 1.0) and ff.peak_KS <= f["ev"].hinf_KS * (1 + 1e-6)
@@ -203,7 +203,7 @@ def test_bad_inputs(chain, tmp_path):
     assert "unstable" in ev.messages[0] and "UNSTABLE" in ev.summary()
     # frequency data of inconsistent sizes
     om = np.linspace(0, 1, 5)
-    T = gl.frequency_response(om, "modal")
+    T = gl.frequency_response(om, "schur")
     Tzw, Tzu, Tyw, Tyu = split_response(T)
     with pytest.raises(ClosedLoopError, match="T_yu"):
         evaluate_frequency_response(om, Tzw, Tzu, Tyw, None, chain["feedback"]["K"])

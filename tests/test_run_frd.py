@@ -58,7 +58,7 @@ def frd(tmp_path_factory):
     both GL problems with it as the full model; the state-space reference model."""
     base = tmp_path_factory.mktemp("frd")
     g, names, pos = _dressed_gl()
-    T = g.frequency_response(OM, "modal")
+    T = g.frequency_response(OM, "schur")
     save_responses(base / "fine.npz", OM, T, names, ["w", "u"], PROBE_X, pos, "gl", "n=220")
     A, B, C = g.real_matrices()
     sys = control.ss(A, B, C, np.zeros((C.shape[0], 2)), inputs=["w", "u"], outputs=names)

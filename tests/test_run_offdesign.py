@@ -66,7 +66,7 @@ def off(tmp_path_factory):
     out = {"base": base, "models": {}}
     for name, changes in {"nominal": {}, **CONDITIONS}.items():
         g, names, pos, small = _dressed(**changes)
-        T = g.frequency_response(OM, "modal")
+        T = g.frequency_response(OM, "schur")
         save_responses(base / f"{name}.npz", OM, T, names, ["w", "u"], PROBE_X, pos, "gl", name)
         out["models"][name] = small
         out["names"] = names

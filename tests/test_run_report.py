@@ -149,10 +149,10 @@ def test_compare_rejects_another_problem(runs, tmp_path, capsys):
 def test_sensor_noise_on_the_state_space(runs, setup):
     """[robustness] sensor_noise = 0.5, noise_band = 4 of the GL problems: result.json's
     full-model numbers (exact band integrals, frequency-limited Gramians) against the
-    trapezoid rule on 2001 frequencies in [0, 4] of the 440-state model's response (modal,
-    ~1e-6) closed by the frequency-data algebra: the uncontrolled r.m.s. of y, the noise
-    r.m.s. (0.5 of it), u and z1 from w and from the noise; nominal values <= the full-band
-    H2 norms; the noise section of report.md."""
+    trapezoid rule on 2001 frequencies in [0, 4] of the 440-state model's response (Schur
+    form, backward stable) closed by the frequency-data algebra: the uncontrolled r.m.s. of
+    y, the noise r.m.s. (0.5 of it), u and z1 from w and from the noise; nominal values <= the
+    full-band H2 norms; the noise section of report.md."""
     doc = _doc(runs[setup])
     nd = doc["robustness"]["sensor_noise"]
     assert nd["band"] == 4.0 and nd["band_source"] == "[robustness].noise_band"
@@ -160,7 +160,7 @@ def test_sensor_noise_on_the_state_space(runs, setup):
     pf = load_problem_file(PROBLEMS / f"gl_{setup}.toml")
     g = GinzburgLandau(pf.full_model.config)
     om = np.linspace(0.0, 4.0, 2001)
-    Tzw, Tzu, Tyw, Tyu = split_response(g.frequency_response(om, "modal"))
+    Tzw, Tzu, Tyw, Tyu = split_response(g.frequency_response(om, "schur"))
     trap = lambda p: np.trapezoid(p, om) / np.pi  # noqa: E731
     y0 = np.sqrt(trap(np.abs(Tyw[:, 0, 0]) ** 2))
     assert nd["y_open_rms"] == pytest.approx(y0, rel=1e-5)
@@ -177,6 +177,9 @@ def test_sensor_noise_on_the_state_space(runs, setup):
             "z_noise": np.sqrt(phi * trap(np.abs(Tzu[:, 0, 0]) ** 2 * ks2)),
             "z": np.sqrt(trap(np.abs(fr.T_closed[:, 0, 0]) ** 2)),
         }
+        rel = {k: abs(e[k] / ref[k] - 1) for k in ("u_rms_noise", "u_rms")}
+        rel["z"] = abs(e["z_rms"]["z1"] / ref["z"] - 1)
+        print(f"{setup} {label}: relative to the trapezoid rule", rel)
         assert e["stable"] is True
         assert e["u_rms_noise"] == pytest.approx(ref["u_rms_noise"], rel=1e-5)
         assert e["u_rms"] == pytest.approx(ref["u_rms"], rel=1e-5)

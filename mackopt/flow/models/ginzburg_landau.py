@@ -231,24 +231,48 @@ class GinzburgLandau:
 
     # -- frequency responses ------------------------------------------------------------
     def frequency_response_complex(
-        self, omegas, method: Literal["solve", "modal"] = "solve"
+        self, omegas, method: Literal["solve", "schur", "modal"] = "solve"
     ) -> np.ndarray:
-        """``G(i omega) = C (i omega I - A)^{-1} B`` of the complex model, shape
-        ``(len(omegas), 1 + S, 2)``; ``solve``: one dense LU per frequency; ``modal``: one
-        eigendecomposition (the operator is strongly non-normal: about 1e-6 relative)."""
+        """``G(i omega) = C (i omega I - A)^{-1} B`` of the complex model.
+
+        Parameters
+        ----------
+        omegas:
+            Frequencies (rad per time unit).
+        method:
+            ``"solve"``: one dense LU per frequency (O(n^3) each); ``"schur"``: one complex
+            Schur form ``A = Z T Z^H``, then a triangular solve per frequency (O(n^2) each).
+            Both are backward stable: their error is set by the condition number of
+            ``i omega I - A`` (below 1e4 here), not by the eigenvector basis, whose condition
+            number is about 1e16 for this strongly non-normal operator. ``"modal"`` is the
+            former name of ``"schur"``.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(len(omegas), 1 + S, 2)``.
+        """
         om = np.atleast_1d(np.asarray(omegas, dtype=float))
         n = self.A.shape[0]
         if method == "solve":
             eye = np.eye(n)
             return np.array([self.C @ np.linalg.solve(1j * w * eye - self.A, self.B) for w in om])
-        if method == "modal":
-            lam, V = np.linalg.eig(self.A)
-            CV = self.C @ V
-            VB = np.linalg.solve(V, self.B)
-            return np.einsum("oi,ki,ij->koj", CV, 1.0 / (1j * om[:, None] - lam[None, :]), VB)
-        raise FlowError(f"frequency response method must be solve or modal, got {method!r}")
+        if method in ("schur", "modal"):
+            T, Z = sla.schur(self.A.astype(complex), output="complex")
+            ZB = Z.conj().T @ self.B
+            CZ = self.C @ Z
+            out = np.empty((om.size, self.C.shape[0], self.B.shape[1]), dtype=complex)
+            diag = np.diag_indices(n)
+            for k, w in enumerate(om):
+                M = -T
+                M[diag] += 1j * w
+                out[k] = CZ @ sla.solve_triangular(M, ZB)
+            return out
+        raise FlowError(f"frequency response method must be solve or schur, got {method!r}")
 
-    def frequency_response(self, omegas, method: Literal["solve", "modal"] = "solve") -> np.ndarray:
+    def frequency_response(
+        self, omegas, method: Literal["solve", "schur", "modal"] = "solve"
+    ) -> np.ndarray:
         """``T(i omega)`` of the real form (inputs ``w, u``; outputs ``y, z_1..z_S``), shape
         ``(len(omegas), 1 + S, 2)``: ``(G(i omega) + conj(G(-i omega)))/2`` with ``G`` the
         complex model (outputs are real parts)."""
