@@ -21,7 +21,7 @@ from _small_flow import OMEGAS, run
 from _small_flow import model as small_model
 from test_multistart import make_problem, solutions
 
-from mackopt.cli import main
+from mackopt.cli import build_parser, main
 from mackopt.errors import BatchError, StaleRecordsError
 from mackopt.flow.ns.impulse import load_impulse
 from mackopt.flow.ns.resolvent_sweep import load_gains
@@ -285,3 +285,16 @@ def test_records_of_other_versions_are_refused_in_one_line(tmp_path, capsys):
     assert info["computed"] == []
     info = run_sweep(model, OMEGAS, tmp_path / "s", log=False, fresh=True)
     assert len(info["computed"]) == len(OMEGAS)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["synth", "p.toml"], ["run", "p.toml"], ["flow", "responses"], ["flow", "impulse"]],
+)
+def test_resuming_commands_take_fresh_and_resume_anyway(argv, capsys):
+    parser = build_parser()
+    assert parser.parse_args([*argv, "--fresh"]).fresh is True
+    assert parser.parse_args([*argv, "--resume-anyway"]).resume_anyway is True
+    with pytest.raises(SystemExit) as exc:
+        parser.parse_args([*argv, "--fresh", "--resume-anyway"])
+    assert exc.value.code == 2 and "not allowed with" in capsys.readouterr().err

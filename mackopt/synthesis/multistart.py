@@ -377,9 +377,12 @@ class _Store:
         if self.dir is None:
             return
         starts = self.dir / "starts"
-        for p in [*starts.glob("start_*.json"), self.dir / "batch.json", self.dir / "summary.json"]:
-            p.unlink(missing_ok=True)
-        self.log(f"starting afresh in {self.dir} (--fresh): its earlier records are removed")
+        files = [*starts.glob("start_*.json"), self.dir / "batch.json", self.dir / "summary.json"]
+        files = [p for p in files if p.exists()]
+        for p in files:
+            p.unlink()
+        if files:
+            self.log(f"starting afresh in {self.dir} (--fresh): {len(files)} earlier files removed")
 
     def finished(self, n_starts: int, retry_errors: bool) -> dict[int, dict]:
         if self.dir is None:

@@ -244,8 +244,8 @@ class GinzburgLandau:
             Schur form ``A = Z T Z^H``, then a triangular solve per frequency (O(n^2) each).
             Both are backward stable: their error is set by the condition number of
             ``i omega I - A`` (below 1e4 here), not by the eigenvector basis, whose condition
-            number is about 1e16 for this strongly non-normal operator. ``"modal"`` is the
-            former name of ``"schur"``.
+            number is about 1e16 for this strongly non-normal operator. ``"modal"`` is
+            another name of ``"schur"``.
 
         Returns
         -------

@@ -471,9 +471,12 @@ def clear_dir(out: Path, log: Callable[..., None] | None = None) -> None:
     """Remove the records of the sweep directory ``out`` (``--fresh``): its frequency files,
     ``meta.json``, ``model.npz``, ``responses.npz`` and ``fields.npz``."""
     files = [*(out / FREQ_DIR).glob("*.npz"), *(out / f for f in (META, MODEL, RESPONSES, FIELDS))]
+    files = [f for f in files if f.exists()]
     for f in files:
-        f.unlink(missing_ok=True)
-    msg = f"starting afresh in {out} (--fresh): its earlier records are removed"
+        f.unlink()
+    if not files:
+        return
+    msg = f"starting afresh in {out} (--fresh): {len(files)} earlier files removed"
     if log is None:
         logger.info(msg)
     else:
