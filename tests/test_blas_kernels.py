@@ -47,13 +47,16 @@ def _response(path: Path, coretype: str | None) -> np.ndarray:
 
 @pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="x86 kernels only")
 def test_results_do_not_depend_on_the_blas_kernel(tmp_path):
-    """The Ginzburg-Landau response by the Schur form (440 real states, non-normal) under two
-    kernels: the difference stays below twice the forward-error bound ``n eps ||C|| ||x||
-    cond(i omega I - A)`` of one backward-stable solve (2.4e-9 of the response; measured
-    below 2e-12 between the Haswell, Sandybridge, Nehalem and Prescott kernels)."""
+    """The Ginzburg-Landau response by the Schur form (440 real states, non-normal) under
+    OpenBLAS's own kernel and two forced ones: the differences stay below twice the
+    forward-error bound ``n eps ||C|| ||x|| cond(i omega I - A)`` of one backward-stable
+    solve (2.4e-9 of the response; measured below 2e-12 between the Haswell, Sandybridge,
+    Nehalem and Prescott kernels)."""
     default = _response(tmp_path / "default.npy", None)
-    haswell = _response(tmp_path / "haswell.npy", "Haswell")
     bound = 2 * _resolvent_error_bound(GinzburgLandau.for_setup("feedback"), OMEGAS)
-    assert default.shape == haswell.shape == (9, 2, 2)
-    assert np.max(np.abs(default - haswell)) <= bound
-    assert bound < 1e-8 * np.max(np.abs(default))
+    assert default.shape == (9, 2, 2) and bound < 1e-8 * np.max(np.abs(default))
+    # Sandybridge as well: on machines whose own choice is Haswell the comparison still
+    # spans two kernels
+    for core in ("Haswell", "Sandybridge"):
+        other = _response(tmp_path / f"{core}.npy", core)
+        assert np.max(np.abs(default - other)) <= bound, core
