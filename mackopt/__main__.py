@@ -2,6 +2,10 @@
 
 import sys
 
-from mackopt.cli import main
+try:
+    from mackopt.cli import main
 
-sys.exit(main())
+    sys.exit(main())
+except KeyboardInterrupt:  # before a command runs (imports, argument parsing)
+    print("mackopt: interrupted", file=sys.stderr)
+    sys.exit(130)

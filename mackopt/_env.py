@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 from collections.abc import Iterator, Mapping
+from concurrent.futures import Executor
 
 import threadpoolctl
 
@@ -33,7 +35,19 @@ THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 def limit_worker_threads() -> None:
     """One BLAS/OpenMP thread in this (worker) process: the thread-count variables for the
     libraries loaded later, and ``threadpoolctl`` for those already loaded (a variable set
-    after numpy is loaded does nothing). The initializer of every worker pool."""
+    after numpy is loaded does nothing). Ctrl-C (SIGINT) is ignored: the parent process
+    handles it and ends the pool (:func:`stop_pool`), so a worker prints no traceback. The
+    initializer of every worker pool."""
     for var in THREAD_VARS:
         os.environ[var] = "1"
     threadpoolctl.threadpool_limits(1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def stop_pool(pool: Executor) -> None:
+    """End a process pool at once after Ctrl-C: the pending tasks cancelled, the running
+    workers terminated (their work is lost; what was written before stays)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        proc.terminate()

@@ -2,7 +2,8 @@
 
 Each figure gets its own Agg canvas, so plotting never switches the user's backend (a
 notebook keeps its inline backend), leaves no figure in pyplot's global registry and is
-safe in worker processes. Figures are written with ``fig.savefig`` and need no closing.
+safe in worker processes. Figures are written with ``fig.savefig`` (atomically, :func:`save`)
+and need no closing.
 
 Every plot function of mackopt (``plot_*``) follows one contract:
 
@@ -26,6 +27,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+from mackopt.jsonio import atomic_open
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -102,6 +105,11 @@ def finish(fig: Figure, own: bool, path: str | Path | None, dpi: float) -> Figur
 
 
 def save(fig: Figure, path: str | Path | None, dpi: float, **kw: Any) -> None:
-    """``fig.savefig(path, dpi=dpi, **kw)`` unless ``path`` is None."""
+    """``fig.savefig(path, dpi=dpi, **kw)`` unless ``path`` is None, written atomically
+    (:func:`mackopt.jsonio.atomic_open`; the format from the file's suffix, PNG without
+    one)."""
     if path is not None:
-        fig.savefig(Path(path), dpi=dpi, **kw)
+        path = Path(path)
+        kw.setdefault("format", path.suffix.lstrip(".").lower() or "png")
+        with atomic_open(path) as fh:
+            fig.savefig(fh, dpi=dpi, **kw)

@@ -37,7 +37,6 @@ flagged (``meaningful`` False), as in :mod:`mackopt.analysis.flowdata`.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,6 +44,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from mackopt._npz import NpzCheck, write_npz_atomic
 from mackopt._plot import finish, panels
 from mackopt.analysis.closedloop import noise_psd
 from mackopt.analysis.flowdata import FlowBlocks, FlowEvaluation, evaluate_responses, flow_blocks
@@ -53,6 +53,7 @@ from mackopt.flow.ns.forcing import PAPER_BU
 from mackopt.flow.ns.sweep import FIELDS, FREQ_DIR
 from mackopt.formats.controller import load_controller
 from mackopt.formats.responses import load_responses
+from mackopt.jsonio import write_json_atomic
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -105,18 +106,14 @@ class FieldSweep:
         """The field responses at ``omegas[k]``: complex (n_x, n_y, n_vars, n_in), the
         response of each variable at each point to each input (unit input amplitude)."""
         f = self.files[k]
-        try:
-            with np.load(f) as d:
-                if str(d["fingerprint"]) != self.fingerprint:
-                    raise FlowError(f"{f} belongs to another field map (fingerprint mismatch)")
-                if abs(float(d["omega"]) - self.omegas[k]) > 1e-12 * self.omegas[k]:
-                    raise FlowError(f"{f} holds omega = {float(d['omega'])}, not {self.omegas[k]}")
-                q = np.asarray(d["q"], dtype=complex)
-        except (OSError, KeyError, ValueError) as exc:
-            raise FlowError(f"field file {f}: not readable ({exc})") from None
-        if q.shape != self.shape:
-            raise FlowError(f"field file {f}: shape {q.shape}, expected {self.shape}")
-        return q
+        check = NpzCheck.read(f, FlowError, "field file")
+        check.keys(("fingerprint", "omega", "q"))
+        if check.text("fingerprint") != self.fingerprint:
+            raise FlowError(f"{f} belongs to another field map (fingerprint mismatch)")
+        omega = check.scalar("omega")
+        if abs(omega - self.omegas[k]) > 1e-12 * self.omegas[k]:
+            raise FlowError(f"{f} holds omega = {omega}, not {self.omegas[k]}")
+        return check.complex("q", shape=self.shape)
 
     def index(self, omega: float) -> int:
         """Index of ``omega`` in :attr:`omegas` (relative tolerance 1e-12); FlowError if absent."""
@@ -139,27 +136,29 @@ def load_fields(path: str | Path) -> FieldSweep:
             "fields; rerun it with `mackopt flow responses --fields` (run_sweep(..., "
             "fields=True)) on the same --out: the frequencies are recomputed with their fields"
         )
-    try:
-        with np.load(idx) as z:
-            r = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise FlowError(f"{idx}: not readable ({exc})") from None
-    files = [d / FREQ_DIR / str(f) for f in r["files"]]
+    check = NpzCheck.read(idx, FlowError, "field index")
+    check.keys(("omegas", "files", "x", "y", "variables", "inputs", "stride", "fingerprint"))
+    omegas = check.real("omegas", ndim=1, minimum=0.0)
+    if omegas.size < 1 or np.any(np.diff(omegas) <= 0):
+        raise check.fail("omegas", "must be a non-empty, strictly increasing grid")
+    names = check.names("files", length=omegas.size)
+    files = [d / FREQ_DIR / f for f in names]
     missing = [str(f) for f in files if not f.exists()]
     if missing:
         raise FlowError(
             f"{idx}: field files missing: {missing[:3]}{' ...' if len(missing) > 3 else ''}"
         )
+    stride = check.real("stride", ndim=1, minimum=1.0)
     return FieldSweep(
         directory=d,
-        omegas=np.asarray(r["omegas"], dtype=float),
-        x=np.asarray(r["x"], dtype=float),
-        y=np.asarray(r["y"], dtype=float),
-        variables=[str(v) for v in r["variables"]],
-        inputs=[str(v) for v in r["inputs"]],
-        stride=tuple(int(s) for s in r["stride"]),
-        fingerprint=str(r["fingerprint"]),
-        model_fingerprint=str(r["model_fingerprint"]),
+        omegas=omegas,
+        x=check.real("x", ndim=1),
+        y=check.real("y", ndim=1),
+        variables=check.names("variables"),
+        inputs=check.names("inputs"),
+        stride=tuple(int(s) for s in stride),
+        fingerprint=check.text("fingerprint"),
+        model_fingerprint=check.text("model_fingerprint", ""),
         files=files,
     )
 
@@ -520,21 +519,23 @@ def write_fields(fe: FieldEvaluation, out: str | Path, extra: dict | None = None
     if "u" in fe.variables:
         plot_rms_map(fe, out / "u_rms_map.png", "u")
         files.append("u_rms_map.png")
-    np.savez(
+    write_npz_atomic(
         out / "fields_rms.npz",
-        x=fe.x,
-        y=fe.y,
-        variables=np.array(fe.variables),
-        omegas=fe.omegas,
-        rms_open=fe.rms_open,
-        rms_w=fe.rms_w,
-        rms_n=fe.rms_n,
-        rms_closed=fe.rms_closed,
-        setup=fe.setup,
-        noise_rms=fe.noise_rms,
+        {
+            "x": fe.x,
+            "y": fe.y,
+            "variables": np.array(fe.variables),
+            "omegas": fe.omegas,
+            "rms_open": fe.rms_open,
+            "rms_w": fe.rms_w,
+            "rms_n": fe.rms_n,
+            "rms_closed": fe.rms_closed,
+            "setup": fe.setup,
+            "noise_rms": fe.noise_rms,
+        },
     )
     doc = fe.to_dict()
     doc.update(extra or {})
     doc["files"] = files
-    (out / "fields.json").write_text(json.dumps(doc, indent=1))
+    write_json_atomic(out / "fields.json", doc)
     return doc

@@ -51,7 +51,6 @@ but flagged not meaningful, with the reasons.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,6 +60,7 @@ import control
 import numpy as np
 from scipy.integrate import trapezoid
 
+from mackopt._npz import write_npz_atomic
 from mackopt._plot import finish, panels
 from mackopt.analysis.closedloop import evaluate_frequency_response, noise_psd
 from mackopt.analysis.nyquist import NyquistResult, count_rhp_poles, nyquist_stability, plot_nyquist
@@ -68,6 +68,7 @@ from mackopt.errors import ClosedLoopError, FlowError
 from mackopt.flow.ns.forcing import PAPER_BU, PAPER_SENSORS
 from mackopt.formats.controller import load_controller
 from mackopt.formats.responses import load_responses
+from mackopt.jsonio import write_json_atomic
 from mackopt.synthesis.verify import jsonable
 
 if TYPE_CHECKING:
@@ -659,24 +660,26 @@ def write_evaluation(ev: FlowEvaluation, out: str | Path, extra: dict | None = N
     if ev.stability is not None:
         plot_nyquist(ev.stability, out / "nyquist.png")
         files.append("nyquist.png")
-    np.savez(
+    write_npz_atomic(
         out / "evaluate.npz",
-        omegas=ev.omegas,
-        names=np.array(ev.names),
-        x=ev.x,
-        is_probe=ev.is_probe,
-        T_open=ev.T_open,
-        T_closed=ev.T_closed,
-        S=ev.S,
-        KS=ev.KS,
-        **{f"psd_{k}": v for k, v in ev.psd.items()},
-        setup=ev.setup,
-        stable=np.array(-1 if ev.stable is None else int(ev.stable)),
+        {
+            "omegas": ev.omegas,
+            "names": np.array(ev.names),
+            "x": ev.x,
+            "is_probe": ev.is_probe,
+            "T_open": ev.T_open,
+            "T_closed": ev.T_closed,
+            "S": ev.S,
+            "KS": ev.KS,
+            **{f"psd_{k}": v for k, v in ev.psd.items()},
+            "setup": ev.setup,
+            "stable": np.array(-1 if ev.stable is None else int(ev.stable)),
+        },
     )
     doc = ev.to_dict()
     doc.update(extra or {})
     doc["files"] = files
-    (out / "evaluate.json").write_text(json.dumps(doc, indent=1))
+    write_json_atomic(out / "evaluate.json", doc)
     return doc
 
 
@@ -697,10 +700,7 @@ def evaluate_file(
             f"responses file {rp}: no such file (run `mackopt flow responses` first, or give "
             "--responses PATH)"
         )
-    try:
-        resp = load_responses(rp)
-    except (OSError, ValueError, KeyError) as exc:
-        raise FlowError(f"responses file {rp}: not a responses.npz ({exc})") from None
+    resp = load_responses(rp)  # every array checked; errors name the file and the key
     K, _ = load_controller(controller)
     return evaluate_responses(
         flow_blocks(resp, setup),

@@ -40,6 +40,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from mackopt._npz import one_line
 from mackopt._version import __version__
 from mackopt.cli.common import PROG, USER_ERRORS, add_log_args, cli_logging, log_level
 from mackopt.cli.flow import add_flow
@@ -48,7 +49,7 @@ from mackopt.cli.ident import add_ident
 from mackopt.cli.lst import add_lst, add_lst_map
 from mackopt.cli.synth import add_compare, add_run, add_synth
 
-__all__ = ["main", "build_parser", "COMMANDS"]
+__all__ = ["main", "build_parser", "COMMANDS", "resumes"]
 
 COMMANDS: tuple[Callable[[Any], None], ...] = (
     add_synth,
@@ -84,15 +85,35 @@ def main(argv: Sequence[str] | None = None, *, solver_factory: Callable | None =
 
     ``solver_factory`` replaces the synthesis solver (tests).
     """
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
     args.solver_factory = solver_factory
     with cli_logging(log_level(args)):
         try:
             return int(args.handler(args))
+        except KeyboardInterrupt:
+            hint = "; rerun the same command to resume" if resumes(args) else ""
+            print(f"{PROG}: interrupted{hint}", file=sys.stderr)
+            return 130
         except USER_ERRORS as exc:
-            print(f"{PROG}: error: {exc}", file=sys.stderr)
+            print(f"{PROG}: error: {one_line(exc, None)}", file=sys.stderr)
             return 2
         except OSError as exc:
-            print(f"{PROG}: error: {exc}", file=sys.stderr)
+            print(f"{PROG}: error: {one_line(exc, None)}", file=sys.stderr)
             return 2
+
+
+#: ``mackopt flow`` actions that keep their finished work and go on from it when rerun
+RESUMABLE_FLOW_ACTIONS = frozenset({"responses", "resolvent", "impulse", "pse"})
+
+
+def resumes(args: argparse.Namespace) -> bool:
+    """Whether the command of ``args`` goes on from its finished work when rerun (what
+    the interruption line says): the batches of ``synth`` and ``run``, and the sweeps,
+    impulse runs and PSE of ``mackopt flow``."""
+    if args.command in ("synth", "run"):
+        return True
+    return args.command == "flow" and getattr(args, "action", None) in RESUMABLE_FLOW_ACTIONS

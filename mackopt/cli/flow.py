@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from mackopt._npz import NpzCheck, one_line, write_npz_atomic
 from mackopt._plot import panels, save
 from mackopt.analysis.fields import evaluate_fields_file, write_fields
 from mackopt.analysis.flowdata import evaluate_file, write_evaluation
@@ -42,6 +43,7 @@ from mackopt.flow.ns.steady import NewtonConfig, solve_base_flow
 from mackopt.flow.ns.sweep import build_model, run_sweep
 from mackopt.flow.stability.growth import llst_growth_rate
 from mackopt.flow.stability.pse import ns_pse, plot_growth_rates, similarity_pse
+from mackopt.jsonio import write_json_atomic
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -56,17 +58,45 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 
+#: arrays of a base-flow file (``mackopt flow base``) that must be finite when present
+BASE_FLOW_ARRAYS = ("Q", "x", "y", "delta_star", "delta_star_similarity", "history")
+
+
 def read_base_flow(path: Path) -> tuple[str, str, str, np.ndarray, str]:
     """(profile, case, flow case, unknowns z, dissipation_of) of a ``mackopt flow base``
-    file (a file without a ``dissipation_of`` entry: ``"state"``)."""
+    file (a file without a ``dissipation_of`` entry: ``"state"``).
 
-    with np.load(path) as d:
-        if "z" not in d.files or "profile" not in d.files:
-            raise FlowError(f"{path} is not a base flow of 'mackopt flow base' (no z/profile)")
-        prof, case = str(d["profile"]), str(d["case"])
-        flow_case = str(d["flow_case"]) if "flow_case" in d.files else case
-        diss = str(d["dissipation_of"]) if "dissipation_of" in d.files else "state"
-        return prof, case, flow_case, np.array(d["z"]), diss
+    Every array is checked (finite values, real dtypes, positive wall temperatures, the
+    texts); a bad file is one :class:`FlowError` naming the file and the key."""
+
+    check = NpzCheck.read(path, FlowError, "base-flow file")
+    if "z" not in check or "profile" not in check:
+        raise FlowError(f"{path} is not a base flow of 'mackopt flow base' (no z/profile)")
+    z = check.real("z", ndim=1)
+    prof, case = check.text("profile"), check.text("case")
+    flow_case = check.text("flow_case", case)
+    diss = check.text("dissipation_of", "state")
+    if diss not in ("state", "deviation"):
+        raise check.fail("dissipation_of", f"must be 'state' or 'deviation', got {diss!r}")
+    for key in BASE_FLOW_ARRAYS:
+        if key in check:
+            check.real(key)
+    for key in ("Tw", "Tw_similarity"):
+        if key in check:
+            check.real(key, positive=True)  # temperatures over T_inf
+    return prof, case, flow_case, z, diss
+
+
+def read_json(path: Path) -> dict:
+    """A JSON object file that mackopt wrote (``base.json``, ``pse.json``); a damaged one is
+    a FlowError naming it (delete it: it is written again)."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise FlowError(f"{path}: not a readable JSON file ({one_line(exc)})") from None
+    if not isinstance(doc, dict):
+        raise FlowError(f"{path}: a JSON object expected")
+    return doc
 
 
 def ns_config(dissipation_of: str | None):
@@ -76,11 +106,25 @@ def ns_config(dissipation_of: str | None):
 
 
 def base_operator(path: Path, profile: str, case, z: np.ndarray, dissipation_of: str):
-    """The NS operator of ``profile`` for ``case``, checked against the unknowns ``z``."""
+    """The NS operator of ``profile`` for ``case``, checked against the unknowns ``z``: their
+    number, and a physical state (density and temperature > 0 at every point)."""
 
     op = NSOperator(Mesh.build(mesh_profile(profile)), case, ns_config(dissipation_of))
     if z.shape != (op.n,):
         raise FlowError(f"{path} has {z.size} unknowns, the {profile} mesh {op.n}")
+    if not np.all(np.isfinite(z)):
+        raise FlowError(f"{path}: z has NaN or infinite entries")
+    with np.errstate(all="ignore"):
+        pr = op.primitives(op.full_state(z))
+    for key, what in (("rho", "density"), ("T", "temperature")):
+        v = pr[key]
+        bad = ~(np.isfinite(v) & (v > 0))
+        if np.any(bad):
+            i, j = (int(k) for k in np.argwhere(bad)[0])
+            raise FlowError(
+                f"{path}: z is not a physical state: {what} {v[i, j]:.6g} at grid point "
+                f"({i}, {j}) (x = {op.mesh.x[i]:.6g}, y = {op.mesh.y[j]:.6g}); must be > 0"
+            )
     return op
 
 
@@ -476,7 +520,7 @@ def _flow_pse(args, op, z, omegas, out: Path, log) -> dict:
         "profile": args.profile,
         "base_flow": "base.npz" if op is not None else "similarity",
     }
-    doc = json.loads(path.read_text()) if path.exists() else {}
+    doc = read_json(path) if path.exists() else {}
     if {k: doc.get(k) for k in key} != key:
         doc = key | {"frequencies": {}}
     if op is not None:
@@ -497,7 +541,7 @@ def _flow_pse(args, op, z, omegas, out: Path, log) -> dict:
             msg = f"{e} (a later start, --x-range, may have one)" if "mode" in str(e) else str(e)
             log(f"PSE F = {name} failed: {msg}")
             doc["frequencies"][name] = {"error": msg}
-            path.write_text(json.dumps(doc, indent=1))
+            write_json_atomic(path, doc)
             continue
         g, la = r.growth_rate(), r.log_amplitude()
         try:
@@ -515,7 +559,7 @@ def _flow_pse(args, op, z, omegas, out: Path, log) -> dict:
             "llst_sigma": sigma,
             "time_s": time.perf_counter() - t0,
         }
-        path.write_text(json.dumps(doc, indent=1))
+        write_json_atomic(path, doc)
         log(
             f"PSE F = {name}: {r.x.size} stations in {time.perf_counter() - t0:.1f} s, max "
             f"rate {g[k]:.4g} at x = {r.x[k]:.1f}"
@@ -592,7 +636,7 @@ def _flow_impulse(args, model, omegas, out: Path, summary: dict, log) -> int:
         "tail_ratio_worst_output": names[worst],
         "tail_ratio": {n: tails[i].tolist() for i, n in enumerate(names)},
     }
-    (d / "impulse.json").write_text(json.dumps(doc, indent=1, default=float))
+    write_json_atomic(d / "impulse.json", doc, default=float)
     if args.json:
         json.dump(doc, sys.stdout, default=float)
         sys.stdout.write("\n")
@@ -625,9 +669,7 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
             )
         op = base_operator(path, args.profile, args.flow_case, z, diss)
         log(f"base flow read from {path}")
-        summary = (
-            json.loads((out / "base.json").read_text()) if (out / "base.json").exists() else {}
-        )
+        summary = read_json(out / "base.json") if (out / "base.json").exists() else {}
         summary.setdefault("dissipation_of", diss)  # a base.json without the entry: base.npz's form
         return op, z, summary
 
@@ -649,21 +691,23 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
     hist = np.array(
         [[h.iteration, h.res_max, h.res_l2, h.step_max, h.t_jacobian, h.t_lu] for h in bf.history]
     )
-    np.savez(
+    write_npz_atomic(
         path,
-        z=bf.z,
-        Q=bf.Q,
-        x=x,
-        y=op.mesh.y,
-        Tw=tw,
-        delta_star=ds,
-        delta_star_similarity=ds_sim,
-        Tw_similarity=op.base.Tw_Te,
-        history=hist,
-        profile=args.profile,
-        case=args.case,
-        flow_case=op.case.name,
-        dissipation_of=op.config.dissipation_of,
+        {
+            "z": bf.z,
+            "Q": bf.Q,
+            "x": x,
+            "y": op.mesh.y,
+            "Tw": tw,
+            "delta_star": ds,
+            "delta_star_similarity": ds_sim,
+            "Tw_similarity": op.base.Tw_Te,
+            "history": hist,
+            "profile": args.profile,
+            "case": args.case,
+            "flow_case": op.case.name,
+            "dissipation_of": op.config.dissipation_of,
+        },
     )
     summary = {
         "case": args.case,
@@ -684,7 +728,7 @@ def _base_flow(args: argparse.Namespace, out: Path, log):
         "time_s": time.perf_counter() - t0,
         "files": ["base.npz", "base.json", "base_flow.png"],
     }
-    (out / "base.json").write_text(json.dumps(summary, indent=1))
+    write_json_atomic(out / "base.json", summary)
     _plot_base(op, bf, ds, ds_sim, out / "base_flow.png")
     return op, bf.z, summary
 
@@ -767,7 +811,7 @@ def _flow_resolvent(args, op, z, omegas, out: Path, log) -> dict:
         "out_dir": str(res_dir),
         "files": ["resolvent.json", "gain.png"],
     }
-    (res_dir / "resolvent.json").write_text(json.dumps(doc, indent=1))
+    write_json_atomic(res_dir / "resolvent.json", doc)
     return doc
 
 

@@ -12,8 +12,8 @@ from typing import Any
 from mackopt.analysis.closedloop import evaluate_controller
 from mackopt.cli.common import CliError, positive_int
 from mackopt.flow.models.ginzburg_landau import GinzburgLandau
+from mackopt.formats.controller import load_controller
 from mackopt.ident.data import identify
-from mackopt.synthesis.multistart import controller_from_record
 
 __all__ = ["add_gl"]
 
@@ -70,14 +70,8 @@ def _gl(args: argparse.Namespace) -> int:
     else:
         if args.controller is None:
             raise CliError("gl evaluate needs --controller JSON")
-        try:
-            rec = json.loads(args.controller.read_text())
-        except json.JSONDecodeError as exc:
-            raise CliError(f"{args.controller}: not a JSON file: {exc}") from None
-        rec = rec.get("best_verified") or rec.get("best_unverified") or rec
-        if not isinstance(rec, dict) or not rec.get("controller"):
-            raise CliError(f"{args.controller}: no controller record found")
-        ev = evaluate_controller(gl.state_space(), controller_from_record(rec), args.setup)
+        K, _ = load_controller(args.controller)  # every matrix checked
+        ev = evaluate_controller(gl.state_space(), K, args.setup)
         doc.update(ev.to_dict())
         text = ev.summary()
     if args.json:

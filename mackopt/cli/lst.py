@@ -17,6 +17,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from mackopt.cli.common import PROG
 from mackopt.cli.flow import base_operator, read_base_flow
 from mackopt.errors import FlowError
@@ -161,6 +163,14 @@ def _lst(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     if not args.mach > 0:
         raise FlowError(f"Mach number --mach must be > 0, got {args.mach}")
+    for flag, v in (("--R", args.R), ("--Pr", args.Pr), ("--gamma", args.gamma)):
+        if not (np.isfinite(v) and v > 0):
+            raise FlowError(f"{flag} must be finite and > 0, got {v}")
+    if not args.gamma > 1:
+        raise FlowError(f"--gamma (ratio of specific heats) must be > 1, got {args.gamma}")
+    for flag, v in (("--Te", args.Te), ("--T0", args.T0), ("--Tw", args.Tw)):
+        if v is not None and not (np.isfinite(v) and v > 0):
+            raise FlowError(f"temperature {flag} must be finite and > 0 K, got {v}")
     lambda_mu, visc_how = _second_viscosity(args)
     visc = {**viscosity_convention(lambda_mu), "given_as": visc_how}
     Te = args.Te if args.Te is not None else te_from_t0(args.T0, args.mach, args.gamma)

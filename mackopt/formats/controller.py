@@ -12,6 +12,7 @@ from pathlib import Path
 import control
 import numpy as np
 
+from mackopt._npz import one_line, read_npz
 from mackopt.errors import FlowError
 
 __all__ = [
@@ -22,31 +23,50 @@ __all__ = [
 def _matrix(c: dict, key: str, src: str) -> np.ndarray:
     if key not in c:
         raise FlowError(f"{src}: the controller has no {key!r} matrix (needs A, B, C, D)")
+    v = c[key]
     try:
-        M = np.asarray(c[key], dtype=float)
-    except (TypeError, ValueError):
-        raise FlowError(f"{src}: controller matrix {key} is not numeric") from None
-    return M
+        M = np.asarray(v)
+    except (TypeError, ValueError):  # ragged nested lists
+        raise FlowError(f"{src}: controller matrix {key} is not a numeric array") from None
+    if M.dtype.kind not in "iuf":
+        what = {"c": "complex", "U": "text", "O": "mixed or missing values", "b": "booleans"}
+        raise FlowError(
+            f"{src}: controller matrix {key} has dtype {M.dtype} "
+            f"({what.get(M.dtype.kind, M.dtype.kind)}); real numbers are expected"
+        )
+    if M.ndim > 2:
+        raise FlowError(f"{src}: controller matrix {key} has {M.ndim} dimensions (shape {M.shape})")
+    return M.astype(float)
+
+
+def _fit(M: np.ndarray, shape: tuple[int, int], key: str, src: str, c: dict) -> np.ndarray:
+    """``M`` as an array of ``shape``: as it is, or a vector (or empty array) of the right
+    size for a vector (or empty) block; any other reshaping would scramble the entries."""
+    if M.shape == shape:
+        return M
+    vector = sum(d > 1 for d in M.shape) <= 1 and sum(d > 1 for d in shape) <= 1
+    if M.size == int(np.prod(shape)) and (vector or M.size == 0):
+        return M.reshape(shape)
+    raise FlowError(
+        f"{src}: controller matrices of inconsistent sizes: A {np.shape(c['A'])}, "
+        f"B {np.shape(c['B'])}, C {np.shape(c['C'])}, D {np.shape(c['D'])} (D is nu x ny; "
+        f"{key} should be {shape})"
+    )
 
 
 def _controller_from_matrices(c: dict, src: str) -> control.StateSpace:
     A, B, C, D = (_matrix(c, k, src) for k in ("A", "B", "C", "D"))
     D = np.atleast_2d(D)
     nu, ny = D.shape
-    n = A.size and A.shape[0]
     if A.size and (A.ndim != 2 or A.shape[0] != A.shape[1]):
         raise FlowError(f"{src}: controller A must be square, got shape {A.shape}")
-    try:
-        A = A.reshape(n, n)
-        B = B.reshape(n, ny)
-        C = C.reshape(nu, n)
-    except ValueError:
-        raise FlowError(
-            f"{src}: controller matrices of inconsistent sizes: A {np.shape(c['A'])}, "
-            f"B {np.shape(c['B'])}, C {np.shape(c['C'])}, D {np.shape(c['D'])} (D is nu x ny)"
-        ) from None
-    if not all(np.all(np.isfinite(M)) for M in (A, B, C, D)):
-        raise FlowError(f"{src}: controller matrices have non-finite entries")
+    n = A.shape[0] if A.size else 0
+    A = _fit(A, (n, n), "A", src, c)
+    B = _fit(B, (n, ny), "B", src, c)
+    C = _fit(C, (nu, n), "C", src, c)
+    for key, M in zip("ABCD", (A, B, C, D), strict=True):
+        if not np.all(np.isfinite(M)):
+            raise FlowError(f"{src}: controller matrix {key} has NaN or infinite entries")
     return control.ss(A, B, C, D)
 
 
@@ -62,16 +82,14 @@ def load_controller(path: str | Path) -> tuple[control.StateSpace, str]:
     if not p.exists():
         raise FlowError(f"controller file {p}: no such file")
     if p.suffix == ".npz":
-        try:
-            with np.load(p) as d:
-                c = {k: d[k] for k in d.files}
-        except (OSError, ValueError) as exc:
-            raise FlowError(f"controller file {p}: not a readable .npz ({exc})") from None
-        return _controller_from_matrices(c, str(p)), "npz A, B, C, D"
+        c = read_npz(p, FlowError, "controller file")
+        return _controller_from_matrices(c, f"controller file {p}"), "npz A, B, C, D"
     try:
         doc = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FlowError(f"controller file {p}: not a readable JSON file ({exc})") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise FlowError(
+            f"controller file {p}: not a readable JSON file ({one_line(exc)})"
+        ) from None
     if not isinstance(doc, dict):
         raise FlowError(f"controller file {p}: a JSON object expected")
     for where in ("controller", "best_verified", "best_unverified", "best"):
@@ -79,9 +97,10 @@ def load_controller(path: str | Path) -> tuple[control.StateSpace, str]:
         if not isinstance(v, dict):
             continue
         if where == "controller":
-            return _controller_from_matrices(v, str(p)), "controller"
+            return _controller_from_matrices(v, f"controller file {p}"), "controller"
         if isinstance(v.get("controller"), dict):
-            return _controller_from_matrices(v["controller"], str(p)), f"{where}.controller"
+            src = f"controller file {p}: {where}.controller"
+            return _controller_from_matrices(v["controller"], src), f"{where}.controller"
     raise FlowError(
         f"controller file {p}: no controller found (looked for 'controller', "
         "'best_verified.controller', 'best_unverified.controller', 'best.controller')"

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from mackopt._npz import read_npz
+from mackopt._npz import NpzCheck, write_npz_atomic
 from mackopt.errors import IdentError
 
 __all__ = [
@@ -130,9 +130,15 @@ class IdentData:
                 f"{self.z_w.shape}"
             )
         S = self.z_w.shape[0]
+        if S < 1 or self.y_w.size < 2:
+            raise IdentError(
+                f"DATA: z_w must hold at least one sensor and two samples, got {self.z_w.shape}"
+            )
         if self.z_u.ndim != 2 or self.z_u.shape[0] != S:
             raise IdentError(f"DATA: z_u must be ({S}, M) like z_w's sensors, got {self.z_u.shape}")
         M = self.z_u.shape[1]
+        if M < 2:
+            raise IdentError(f"DATA: z_u must hold at least two samples, got {self.z_u.shape}")
         if self.y_u is not None:
             self.y_u = _finite("y_u", np.asarray(self.y_u, dtype=float))
             if self.y_u.shape != (M,):
@@ -141,6 +147,8 @@ class IdentData:
             raise IdentError("DATA: the feedback set-up needs y_u (response of y to u)")
         if self.y_signal is not None:
             self.y_signal = _finite("y_signal", np.asarray(self.y_signal, dtype=float))
+            if self.y_signal.ndim != 1:
+                raise IdentError(f"DATA: y_signal must be 1-D, got shape {self.y_signal.shape}")
         if self.sensors is None:
             self.sensors = [f"z{i + 1}" for i in range(S)]
         self.sensors = [str(s) for s in self.sensors]
@@ -149,50 +157,71 @@ class IdentData:
 
     @classmethod
     def load(cls, path: str | Path) -> IdentData:
-        """Read and validate a DATA.npz file (see module doc)."""
+        """Read and validate a DATA.npz file (see module doc).
+
+        Parameters
+        ----------
+        path
+            The file.
+
+        Returns
+        -------
+        IdentData
+            The data, every array checked.
+
+        Raises
+        ------
+        IdentError
+            One line naming the file and the key: an unreadable file, a missing or unknown
+            key, a non-real dtype (complex, text), a wrong number of dimensions, a NaN or
+            infinite sample, inconsistent sizes or sample times, a bad set-up name.
+        """
         path = Path(path)
-        arrays = read_npz(path, IdentError, "DATA file")
-        unknown = sorted(set(arrays) - _KEYS)
-        if unknown:
-            raise IdentError(f"DATA file {path}: unknown key(s) {unknown}; known {sorted(_KEYS)}")
-        missing = [k for k in ("dt", "y_w", "z_w", "z_u") if k not in arrays]
-        if missing:
-            raise IdentError(f"DATA file {path}: missing key(s) {missing}")
-
-        def text(key: str, default: str) -> str:
-            return str(arrays[key][()]) if key in arrays else default
-
-        for key in ("dt", "y_w", "z_w", "z_u", "y_u", "y_signal", "t_w", "t_u"):
-            if key in arrays and arrays[key].dtype.kind not in "fiu":
-                raise IdentError(
-                    f"DATA file {path}: {key} must be numeric, got {arrays[key].dtype}"
-                )
+        check = NpzCheck.read(path, IdentError, "DATA file")
+        check.keys(("dt", "y_w", "z_w", "z_u"), _KEYS)
+        arrays = {
+            key: check.real(key, ndim=ndim, finite=False)
+            for key, ndim in (
+                ("dt", (0, 1)),
+                ("y_w", 1),
+                ("z_w", (1, 2)),
+                ("z_u", (1, 2)),
+                ("y_u", 1),
+                ("y_signal", 1),
+                ("t_w", 1),
+                ("t_u", 1),
+            )
+            if key in check
+        }
+        if arrays["dt"].size != 1:
+            raise check.fail("dt", f"must be one number, got shape {arrays['dt'].shape}")
         try:
             data = cls(
-                dt=arrays["dt"][()] if arrays["dt"].size == 1 else arrays["dt"],
+                dt=arrays["dt"].ravel()[0],
                 y_w=arrays["y_w"],
                 z_w=arrays["z_w"],
                 z_u=arrays["z_u"],
                 y_u=arrays.get("y_u"),
-                sensors=[str(s) for s in arrays["sensors"].ravel()]
-                if "sensors" in arrays
-                else None,
-                setup=text("setup", "feedback"),
-                time_unit=text("time_unit", "nondimensional"),
+                sensors=check.names("sensors") if "sensors" in check else None,
+                setup=check.text("setup", "feedback"),
+                time_unit=check.text("time_unit", "nondimensional"),
                 y_signal=arrays.get("y_signal"),
-                sampling=text("sampling", "impulse"),
-                source=_source(text("source", "")),
+                sampling=check.text("sampling", "impulse"),
+                source=_source(check.text("source", "")),
             )
             if "t_w" in arrays:
                 _check_times(arrays["t_w"], data.dt, data.y_w.size, "t_w")
             if "t_u" in arrays:
                 _check_times(arrays["t_u"], data.dt, data.z_u.shape[1], "t_u")
         except IdentError as exc:
-            raise IdentError(f"DATA file {path}: {exc}") from None
+            msg = str(exc)
+            if msg.startswith(check.where):
+                raise
+            raise IdentError(f"{check.where}: {msg.removeprefix('DATA: ')}") from None
         return data
 
     def save(self, path: str | Path) -> Path:
-        """Write the DATA.npz file (with ``t_w``/``t_u``)."""
+        """Write the DATA.npz file (with ``t_w``/``t_u``), atomically; returns ``path``."""
         arrays: dict[str, Any] = {
             "dt": np.float64(self.dt),
             "y_w": self.y_w,
@@ -211,10 +240,7 @@ class IdentData:
             arrays["y_u"] = self.y_u
         if self.y_signal is not None:
             arrays["y_signal"] = self.y_signal
-        path = Path(path)
-        with open(path, "wb") as fh:
-            np.savez(fh, **arrays)
-        return path
+        return write_npz_atomic(path, arrays)
 
 
 def _source(text: str) -> dict[str, Any] | None:

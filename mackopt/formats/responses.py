@@ -22,11 +22,13 @@ from typing import Any
 import control
 import numpy as np
 
+from mackopt._npz import NpzCheck, write_npz_atomic
 from mackopt.errors import FlowError
 
 __all__ = [
     "save_responses",
     "load_responses",
+    "check_responses",
 ]
 
 
@@ -61,6 +63,8 @@ def save_responses(
             f"T has shape {T.shape}, expected (n_omega, n_out, n_in) = "
             f"({om.size}, {len(outs)}, {len(ins)})"
         )
+    if not np.all(np.isfinite(T)):
+        raise FlowError("T has NaN or infinite entries: no responses file is written")
     if om.size < 2 or not np.all(np.isfinite(om)) or om[0] < 0 or np.any(np.diff(om) <= 0):
         raise FlowError("omegas must be >= 2 finite frequencies, >= 0 and strictly increasing")
     px = np.asarray([] if probe_x is None else probe_x, dtype=float).ravel()
@@ -68,34 +72,99 @@ def save_responses(
     h = hashlib.sha256()
     for a in (om, T, np.array(outs), np.array(ins), px):
         h.update(np.ascontiguousarray(a).tobytes())
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(
+    return write_npz_atomic(
         path,
-        omegas=om,
-        T=T,
-        outputs=np.array(outs),
-        inputs=np.array(ins),
-        probe_x=px,
-        case=str(case),
-        profile=str(profile),
-        fingerprint=h.hexdigest(),
-        sensor_names=np.array(list(sx), dtype=str),
-        sensor_x=np.array([float(v) for v in sx.values()], dtype=float),
+        {
+            "omegas": om,
+            "T": T,
+            "outputs": np.array(outs),
+            "inputs": np.array(ins),
+            "probe_x": px,
+            "case": str(case),
+            "profile": str(profile),
+            "fingerprint": h.hexdigest(),
+            "sensor_names": np.array(list(sx), dtype=str),
+            "sensor_x": np.array([float(v) for v in sx.values()], dtype=float),
+        },
     )
-    return path
 
 
-def load_responses(path: str | Path) -> dict:
-    """``responses.npz`` as a dict (names as lists of str, case/profile as str)."""
-    with np.load(path) as d:
-        r = {k: d[k] for k in d.files}
-    for k in ("outputs", "inputs", "sensor_names"):
-        if k in r:
-            r[k] = [str(s) for s in r[k]]
+#: keys of a responses file: required, then optional
+REQUIRED_KEYS = ("omegas", "T", "outputs", "inputs")
+OPTIONAL_KEYS = ("probe_x", "case", "profile", "fingerprint", "sensor_names", "sensor_x")
+
+
+def check_responses(check: NpzCheck) -> dict[str, Any]:
+    """The checked content of a responses file (see :func:`load_responses`).
+
+    Parameters
+    ----------
+    check
+        The file's arrays with their checks (error type and the file's name).
+
+    Returns
+    -------
+    dict
+        The dict of :func:`load_responses`.
+    """
+    check.keys(REQUIRED_KEYS, REQUIRED_KEYS + OPTIONAL_KEYS)
+    om = check.real("omegas", ndim=1)
+    if om.size < 2:
+        raise check.fail("omegas", f"holds {om.size} frequency: at least 2 are needed")
+    if om[0] < 0:
+        raise check.fail("omegas", f"must be >= 0, got {om[0]:.6g}")
+    steps = np.diff(om)
+    if np.any(steps <= 0):
+        k = int(np.argmax(steps <= 0))
+        raise check.fail(
+            "omegas",
+            f"must be strictly increasing, got omegas[{k}] = {om[k]:.9g} and "
+            f"omegas[{k + 1}] = {om[k + 1]:.9g}",
+        )
+    outs = check.names("outputs")
+    ins = check.names("inputs")
+    T = check.complex("T", shape=(om.size, len(outs), len(ins)))
+    r: dict[str, Any] = {"omegas": om, "T": T, "outputs": outs, "inputs": ins}
+    px = check.real("probe_x", ndim=1) if "probe_x" in check else np.zeros(0)
+    n_probes = sum(1 for s in outs if s.startswith("probe") and s[5:].isdigit())
+    if px.size < n_probes:
+        raise check.fail("probe_x", f"has {px.size} positions for the {n_probes} probe outputs")
+    r["probe_x"] = px
     for k in ("case", "profile", "fingerprint"):
-        r[k] = str(r[k])
+        r[k] = check.text(k, "")
+    if ("sensor_names" in check) != ("sensor_x" in check):
+        raise check.fail(None, "sensor_names and sensor_x go together (one is missing)")
+    if "sensor_names" in check:
+        names = check.names("sensor_names")  # positions of sensors, rows or not
+        r["sensor_names"] = names
+        r["sensor_x"] = check.real("sensor_x", shape=(len(names),))
     return r
+
+
+def load_responses(path: str | Path) -> dict[str, Any]:
+    """A responses file (``responses.npz``) as a dict, every array checked.
+
+    Parameters
+    ----------
+    path
+        The file.
+
+    Returns
+    -------
+    dict
+        ``omegas`` (float, >= 0, strictly increasing, at least 2), ``T`` (complex, finite,
+        ``(n_omega, n_out, n_in)``), ``outputs``/``inputs`` (lists of distinct names),
+        ``probe_x`` (float; empty when absent), ``case``/``profile``/``fingerprint`` (str;
+        empty when absent), and ``sensor_names``/``sensor_x`` when the file has them.
+
+    Raises
+    ------
+    FlowError
+        One line naming the file, the key and what is wrong: an unreadable file, a missing
+        or unknown key, a wrong dtype (text, objects), shape, a NaN or infinite value, a
+        frequency grid that is not strictly increasing, names given twice.
+    """
+    return check_responses(NpzCheck.read(path, FlowError, "responses file"))
 
 
 def _select(names: list[str], wanted: Sequence[str] | str | None, kind: str) -> list[int]:

@@ -27,7 +27,7 @@ from typing import Any
 import control
 import numpy as np
 
-from mackopt._npz import read_npz
+from mackopt._npz import read_npz, write_npz_atomic
 from mackopt.errors import RomSetError
 
 __all__ = [
@@ -365,11 +365,9 @@ class RomSet:
         return arrays
 
     def save(self, path: str | Path) -> Path:
-        """Write the set to ``path`` (a ``.npz`` file, written exactly at that path)."""
-        path = Path(path)
-        with open(path, "wb") as fh:
-            np.savez(fh, **self.to_arrays())
-        return path
+        """Write the set to ``path`` (a ``.npz`` file, written exactly at that path,
+        atomically); returns ``path``."""
+        return write_npz_atomic(path, self.to_arrays())
 
     @classmethod
     def load(cls, path: str | Path) -> RomSet:

@@ -10,8 +10,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from mackopt._npz import NpzCheck
 from mackopt.errors import PlantError
 from mackopt.formats.romset import RomSet
 from mackopt.problems.schema import (
@@ -53,9 +52,9 @@ def parse_plant(ctx: ParseContext, data: Mapping[str, Any]) -> LFTPlant:
         path = ctx.resolve(get_str(ctx, t, "lft", where))
         try:
             plant = LFTPlant.from_npz(path)
+            w_names, z_names = npz_names(path)
         except PlantError as exc:
             raise ctx.error(f"{where}.lft", str(exc)) from None
-        w_names, z_names = npz_names(path)
         w_names = get_names(ctx, t, "w_names", where, plant.nw) or w_names
         z_names = get_names(ctx, t, "z_names", where, plant.nz) or z_names
         if w_names or z_names:
@@ -95,12 +94,26 @@ def parse_plant(ctx: ParseContext, data: Mapping[str, Any]) -> LFTPlant:
 
 
 def npz_names(path: Path) -> tuple[list[str] | None, list[str] | None]:
-    """Optional ``w_names``/``z_names`` string arrays stored in an LFT plant file."""
-    out: list[list[str] | None] = []
-    with np.load(path, allow_pickle=False) as data:
-        for key in ("w_names", "z_names"):
-            out.append([str(s) for s in data[key]] if key in data else None)
-    return out[0], out[1]
+    """Optional ``w_names``/``z_names`` name arrays stored in an LFT plant file.
+
+    Parameters
+    ----------
+    path
+        The plant file.
+
+    Returns
+    -------
+    tuple
+        ``(w_names, z_names)``, each None when the file has no such array.
+
+    Raises
+    ------
+    PlantError
+        An unreadable file, or names that are not a 1-D text array of distinct names.
+    """
+    check = NpzCheck.read(path, PlantError, "plant file")
+    w, z = (check.names(k) if k in check else None for k in ("w_names", "z_names"))
+    return w, z
 
 
 def parse_romset(ctx: ParseContext, t: Mapping, where: str) -> LFTPlant:

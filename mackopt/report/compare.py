@@ -11,8 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
+from mackopt._plot import save
 from mackopt.errors import ReportError
-from mackopt.jsonio import as_float
+from mackopt.jsonio import as_float, write_text_atomic
 from mackopt.report.fmt import RESULT_FORMAT, loop_verdict, new_figure, scalars
 from mackopt.report.fmt import fmt_num as _f
 
@@ -210,13 +211,14 @@ def write_compare(docs: list[dict], out_dir: str | Path) -> tuple[Path, Path]:
     ax.legend(fontsize=8, loc="best")
     fig.tight_layout()
     png = out / "compare_h2.png"
-    fig.savefig(png, dpi=110)
+    save(fig, png, dpi=110)
     md = out / "compare.md"
     files = ", ".join(f"`{d['_path']}`" for d in docs)
-    md.write_text(
+    write_text_atomic(
+        md,
         f"# Comparison\n\n![H2 ratios](compare_h2.png)\n\nResults: {files}.\n\n"
         + compare_table(docs)
         + "\nH2 ratio: H2 norm of T_zw with / without control (ROM; full model when the run "
-        "evaluated one). Margins of L = -T_yu K (none in feedforward).\n"
+        "evaluated one). Margins of L = -T_yu K (none in feedforward).\n",
     )
     return md, png

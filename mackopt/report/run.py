@@ -49,7 +49,7 @@ from mackopt.analysis.margins import draw_nyquist
 from mackopt.analysis.nyquist import plot_nyquist as plot_nyquist_data
 from mackopt.analysis.offdesign import plot_off_design, plot_off_design_nyquist
 from mackopt.errors import ReportError
-from mackopt.jsonio import jsonable, write_json_atomic
+from mackopt.jsonio import jsonable, write_json_atomic, write_text_atomic
 from mackopt.problems import ProblemFile
 from mackopt.report.figures import (
     plot_bode,
@@ -299,7 +299,7 @@ def render_report(
     doc = jsonable(doc)
     write_json_atomic(out / "result.json", doc)
     text = report_md(doc, structured, lqg_doc, ev.sensors, ev.position_unit)
-    (out / "report.md").write_text(text)
+    write_text_atomic(out / "report.md", text)
     say(f"wrote {out / 'report.md'} and {out / 'result.json'}")
     return doc
 

@@ -18,7 +18,6 @@ indices. Channel ``"P"`` (all of ``w`` to all of ``z``) always exists.
 
 from __future__ import annotations
 
-import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +25,7 @@ from pathlib import Path
 import control
 import numpy as np
 
+from mackopt._npz import NpzCheck, write_npz_atomic
 from mackopt.errors import PlantError
 from mackopt.formats.romset import RomSet
 from mackopt.lti import ss_matrices, unstabilizable_modes
@@ -50,6 +50,8 @@ class Channel:
 
 
 _NAMES = ("A", "B1", "B2", "C1", "C2", "D11", "D12", "D21", "D22")
+#: optional name arrays of a plant file
+PLANT_NAME_KEYS = ("w_names", "z_names")
 
 
 def _as_matrix(name: str, value, shape: tuple[int, int] | None = None) -> np.ndarray:
@@ -282,36 +284,43 @@ class LFTPlant:
     # ------------------------------------------------------------------ files
     @classmethod
     def from_npz(cls, path: str | Path, channels: Mapping[str, Channel] | None = None) -> LFTPlant:
-        """Load an LFT plant file (.npz with arrays A B1 B2 C1 C2 D11 D12 D21 D22)."""
-        path = Path(path)
-        if not path.exists():
-            raise PlantError(f"plant file {path} does not exist")
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                missing = [k for k in _NAMES if k not in data]
-                if missing:
-                    raise PlantError(f"plant file {path} lacks arrays {missing}")
-                raw = {k: np.array(data[k]) for k in _NAMES}
-        except PlantError:
-            raise
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile):
-            raise PlantError(
-                f"plant file {path} is not a readable .npz file (an archive of arrays written "
-                "by numpy.savez)"
-            ) from None
-        for k, v in raw.items():
-            if v.dtype.kind not in "biuf":
-                raise PlantError(
-                    f"plant file {path}: {k} has dtype {v.dtype}; real numbers are expected"
-                )
-        mats = {k: v.astype(float) for k, v in raw.items()}
-        try:
-            return cls(**mats, channels=dict(channels or {}))
-        except PlantError as exc:
-            raise PlantError(f"plant file {path}: {exc}") from None
+        """Load an LFT plant file.
 
-    def to_npz(self, path: str | Path) -> None:
-        np.savez(path, **self.matrices())
+        Parameters
+        ----------
+        path
+            An ``.npz`` with real arrays ``A B1 B2 C1 C2 D11 D12 D21 D22`` (finite, 2-D or
+            0-d for a 1x1 block) and optional name arrays ``w_names``, ``z_names``.
+        channels
+            Named channels to add (``"P"`` always exists).
+
+        Returns
+        -------
+        LFTPlant
+            The plant (the names of the file, when it has them).
+
+        Raises
+        ------
+        PlantError
+            One line naming the file and the array: unreadable file, missing or unknown
+            array, complex or text dtype, NaN or infinite entry, inconsistent sizes.
+        """
+        check = NpzCheck.read(path, PlantError, "plant file")
+        check.keys(_NAMES, _NAMES + PLANT_NAME_KEYS)
+        mats = {k: check.real(k, ndim=(0, 2)) for k in _NAMES}
+        names = {k: check.names(k) for k in PLANT_NAME_KEYS if k in check}
+        try:
+            return cls(**mats, channels=dict(channels or {}), **names)
+        except PlantError as exc:
+            raise PlantError(f"plant file {Path(path)}: {exc}") from None
+
+    def to_npz(self, path: str | Path) -> Path:
+        """Write the nine matrices (and the names ``w_names``, ``z_names``) to ``path``
+        (an ``.npz`` file, written atomically); returns ``path``."""
+        arrays: dict[str, np.ndarray] = dict(self.matrices())
+        arrays["w_names"] = np.array(self.w_names, dtype=str)
+        arrays["z_names"] = np.array(self.z_names, dtype=str)
+        return write_npz_atomic(path, arrays)
 
 
 def resonant_band(A: np.ndarray) -> tuple[float, float]:

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -36,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from mackopt._npz import NpzCheck, one_line, write_npz_atomic
 from mackopt._progress import Progress, reporter
 from mackopt.errors import FlowError
 from mackopt.flow.ns.sweep import SweepModel
@@ -61,10 +61,48 @@ logger = logging.getLogger(__name__)
 
 
 def _save(path: Path, **arrays: Any) -> None:
-    tmp = path.with_suffix(".tmp.npz")
-    with open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)
-    os.replace(tmp, path)
+    write_npz_atomic(path, arrays)
+
+
+def load_checkpoint(path: str | Path, n: int, n_out: int, n_in: int) -> dict[str, Any]:
+    """The checkpoint ``state.npz`` of an impulse run, checked against the model.
+
+    Parameters
+    ----------
+    path
+        The checkpoint.
+    n, n_out, n_in
+        The model's numbers of unknowns, outputs and inputs.
+
+    Returns
+    -------
+    dict
+        ``meta`` (the run's description, a dict), ``k`` (the last sample done), ``q``
+        (the real state ``(n, n_in)`` of the last sample) and ``Y`` (the samples so far,
+        ``(n_out, n_in, k + 1)`` at least).
+
+    Raises
+    ------
+    FlowError
+        One line naming the file and the key (unreadable, missing key, wrong dtype or
+        shape, NaN or infinite values); delete the file to start the run afresh.
+    """
+    check = NpzCheck.read(path, FlowError, "impulse checkpoint")
+    check.keys(("k", "q", "Y", "meta"))
+    try:
+        meta = json.loads(check.text("meta"))
+    except json.JSONDecodeError as exc:
+        raise check.fail("meta", f"is not JSON text ({one_line(exc)})") from None
+    if not isinstance(meta, dict) or not {"fingerprint", "dt"} <= set(meta):
+        raise check.fail("meta", "must be a JSON object with 'fingerprint' and 'dt'")
+    k = check.integer("k", minimum=0)
+    q = check.real("q", shape=(n, n_in))
+    Y = check.real("Y", ndim=3)
+    if Y.shape[:2] != (n_out, n_in) or Y.shape[2] <= k:
+        raise check.fail(
+            "Y", f"has shape {Y.shape}, expected ({n_out}, {n_in}, > {k}) at sample {k}"
+        )
+    return {"meta": meta, "k": k, "q": q, "Y": Y}
 
 
 def run_impulse(
@@ -110,13 +148,13 @@ def run_impulse(
     resume = None
     spath = d / STATE
     if spath.exists():
-        with np.load(spath) as s:
-            m = json.loads(str(s["meta"]))
-            if m["fingerprint"] == fp and m["dt"] == float(dt) and int(s["k"]) < n_samples:
-                resume = (int(s["k"]), np.array(s["q"]), np.array(s["Y"]))
-                say(f"resuming the impulse run at sample {resume[0]} from {spath}")
-            else:
-                say(f"{spath} belongs to another model or dt: starting afresh")
+        m = load_checkpoint(spath, int(model.A.shape[0]), len(model.outputs), len(model.inputs))
+        same = m["meta"]["fingerprint"] == fp and m["meta"]["dt"] == float(dt)
+        if same and m["k"] < n_samples:
+            resume = (m["k"], m["q"], m["Y"])
+            say(f"resuming the impulse run at sample {resume[0]} from {spath}")
+        else:
+            say(f"{spath} belongs to another model or dt: starting afresh")
 
     def checkpoint(k: int, q: np.ndarray, Y: np.ndarray) -> None:
         _save(spath, k=k, q=q, Y=Y, meta=json.dumps(meta))
@@ -177,14 +215,33 @@ def run_impulse(
 
 
 def load_impulse(path: str | Path) -> dict:
-    """``impulse.npz`` as a dict (names as lists of str, case/profile/fingerprint as str)."""
-    with np.load(path) as d:
-        r = {k: d[k] for k in d.files if k != "q_last"}
-    for k in ("outputs", "inputs", "sensor_names"):
-        r[k] = [str(s) for s in r[k]]
+    """``impulse.npz`` as a dict (names as lists of str, case/profile/fingerprint as str),
+    every array checked (FlowError naming the file and the key otherwise)."""
+    check = NpzCheck.read(path, FlowError, "impulse file")
+    check.keys(("Y", "dt", "outputs", "inputs", "case", "profile", "fingerprint"))
+    outs, ins = check.names("outputs"), check.names("inputs")
+    r: dict[str, Any] = {
+        "outputs": outs,
+        "inputs": ins,
+        "dt": check.scalar("dt", positive=True),
+        "Y": check.real("Y", ndim=3),
+    }
+    if r["Y"].shape[:2] != (len(outs), len(ins)) or r["Y"].shape[2] < 2:
+        raise check.fail(
+            "Y", f"has shape {r['Y'].shape}, expected ({len(outs)}, {len(ins)}, >= 2 samples)"
+        )
     for k in ("case", "profile", "fingerprint"):
-        r[k] = str(r[k])
-    r["dt"] = float(r["dt"])
+        r[k] = check.text(k)
+    names = check.names("sensor_names") if "sensor_names" in check else []
+    r["sensor_names"] = names
+    r["sensor_x"] = (
+        check.real("sensor_x", shape=(len(names),)) if "sensor_x" in check else np.zeros(0)
+    )
+    r["probe_x"] = check.real("probe_x", ndim=1) if "probe_x" in check else np.zeros(0)
+    for k in ("t_lu", "t_steps"):
+        r[k] = check.scalar(k) if k in check else 0.0
+    if "meta" in check:
+        r["meta"] = check.text("meta")
     return r
 
 

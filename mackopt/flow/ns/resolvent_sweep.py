@@ -20,7 +20,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -31,7 +30,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from mackopt._dask import dask_map
-from mackopt._env import limit_worker_threads
+from mackopt._env import limit_worker_threads, stop_pool
+from mackopt._npz import write_npz_atomic
 from mackopt._progress import Progress, reporter
 from mackopt.errors import FlowError
 from mackopt.flow.ns.resolvent import ChuNorm, resolvent_gain
@@ -41,6 +41,7 @@ from mackopt.flow.ns.sweep import (
     check_omegas,
     done_files,
     freq_name,
+    frequency_file,
     has_frequency,
     hash_sparse,
     prepare_dir,
@@ -71,16 +72,16 @@ def _light(norm: ChuNorm) -> ChuNorm:
 
 
 def _save(path: Path, A: sp.spmatrix, norm: ChuNorm) -> None:
-    tmp = Path(str(path) + ".tmp.npz")
-    np.savez(
-        tmp,
-        w_f=norm.w_f,
-        points=norm.points,
-        **sparse_arrays("A", sp.csc_matrix(A)),
-        **sparse_arrays("L", sp.csr_matrix(norm.L)),
-        **sparse_arrays("P", sp.csr_matrix(norm.P)),
+    write_npz_atomic(
+        path,
+        {
+            "w_f": norm.w_f,
+            "points": norm.points,
+            **sparse_arrays("A", sp.csc_matrix(A)),
+            **sparse_arrays("L", sp.csr_matrix(norm.L)),
+            **sparse_arrays("P", sp.csr_matrix(norm.P)),
+        },
     )
-    os.replace(tmp, path)
 
 
 def _load(path: str) -> tuple[sp.spmatrix, ChuNorm]:
@@ -166,18 +167,18 @@ def run_resolvent_sweep(
 
     def finish(w, gains, t_lu, t_arpack, n_apply, dt) -> None:
         path = out / FREQ_DIR / freq_name(w, "g")
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(
-            tmp,
-            omega=w,
-            gains=gains,
-            t_lu=t_lu,
-            t_arpack=t_arpack,
-            n_apply=n_apply,
-            time_s=dt,
-            fingerprint=fp,
+        write_npz_atomic(
+            path,
+            {
+                "omega": w,
+                "gains": gains,
+                "t_lu": t_lu,
+                "t_arpack": t_arpack,
+                "n_apply": n_apply,
+                "time_s": dt,
+                "fingerprint": fp,
+            },
         )
-        os.replace(tmp, path)
         computed.append(float(w))
         say(
             f"  [{len(computed) + len(skipped)}/{om.size}] F = {w:.6g}: sigma_1 = {gains[0]:.6g} "
@@ -199,9 +200,15 @@ def run_resolvent_sweep(
             with ProcessPoolExecutor(
                 max_workers=min(int(jobs), len(todo)), initializer=limit_worker_threads
             ) as pool:
-                futs = [pool.submit(_worker, str(mpath), w, int(k), tol, ordering) for w in todo]
-                for f in as_completed(futs):
-                    finish(*f.result())
+                try:
+                    futs = [
+                        pool.submit(_worker, str(mpath), w, int(k), tol, ordering) for w in todo
+                    ]
+                    for f in as_completed(futs):
+                        finish(*f.result())
+                except KeyboardInterrupt:
+                    stop_pool(pool)
+                    raise
         finally:
             mpath.unlink(missing_ok=True)
     res = load_gains(out)
@@ -224,8 +231,10 @@ def load_gains(out: str | Path) -> dict:
     om = sorted(done)
     rows = []
     for w in om:
-        with np.load(done[w]) as d:
-            rows.append({n: d[n] for n in ("gains", "t_lu", "t_arpack", "n_apply", "time_s")})
+        check = frequency_file(done[w])
+        keys = ("gains", "t_lu", "t_arpack", "n_apply", "time_s")
+        check.keys(keys)
+        rows.append({n: check.arrays[n] for n in keys})
     return {
         "omegas": [float(w) for w in om],
         "gains": [np.asarray(r["gains"]).tolist() for r in rows],

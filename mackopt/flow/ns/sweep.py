@@ -34,7 +34,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -46,7 +45,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from mackopt._dask import dask_map
-from mackopt._env import limit_worker_threads
+from mackopt._env import limit_worker_threads, stop_pool
+from mackopt._npz import NpzCheck, write_npz_atomic
 from mackopt._progress import Progress, reporter
 from mackopt.errors import FlowError
 from mackopt.flow.ns.forcing import (
@@ -59,6 +59,7 @@ from mackopt.flow.ns.forcing import (
 )
 from mackopt.flow.ns.resolvent import conservative_to_primitive
 from mackopt.flow.ns.responses import frequency_response
+from mackopt.jsonio import write_json_atomic
 
 logger = logging.getLogger(__name__)
 
@@ -236,9 +237,9 @@ class SweepModel:
     def save(self, path: Path, fields: bool = False) -> None:
         """A, B, C (and the field map's F with ``fields``) for the worker processes."""
         extra = sparse_arrays("F", self.fields.F) if fields and self.fields is not None else {}
-        tmp = Path(str(path) + ".tmp.npz")
-        np.savez(tmp, B=self.B, **sparse_arrays("A", self.A), **sparse_arrays("C", self.C), **extra)
-        os.replace(tmp, path)
+        write_npz_atomic(
+            path, {"B": self.B, **sparse_arrays("A", self.A), **sparse_arrays("C", self.C), **extra}
+        )
 
 
 def _load_matrices(path: str | Path):
@@ -399,9 +400,7 @@ def _prepare_fields(model: SweepModel, out: Path, fp: str) -> str:
         )
     if old is None:
         meta["fields"] = _fields_meta(fm, ffp)
-        tmp = meta_path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(meta, indent=1))
-        os.replace(tmp, meta_path)
+        write_json_atomic(meta_path, meta)
     return ffp
 
 
@@ -423,7 +422,7 @@ def prepare_dir(out: Path, meta: dict) -> None:
                 f"fingerprint {fp[:12]}: use another --out directory or delete it"
             )
     else:
-        meta_path.write_text(json.dumps(meta, indent=1))
+        write_json_atomic(meta_path, meta)
 
 
 def _prepare(model: SweepModel, out: Path) -> str:
@@ -438,22 +437,38 @@ def done_files(out: Path, fp: str, prefix: str = "w") -> dict[float, Path]:
     one belongs to another model)."""
     done = {}
     for f in sorted((out / FREQ_DIR).glob(f"{prefix}_*.npz")):
-        with np.load(f) as d:
-            if str(d["fingerprint"]) != fp:
-                raise FlowError(f"{f} belongs to another model (fingerprint mismatch)")
-            done[float(d["omega"])] = f
+        check = frequency_file(f)
+        if check.text("fingerprint") != fp:
+            raise FlowError(f"{f} belongs to another model (fingerprint mismatch)")
+        done[check.scalar("omega")] = f
     return done
+
+
+def frequency_file(path: Path) -> NpzCheck:
+    """The checked arrays of one frequency file of a sweep directory (``omega``, the
+    ``fingerprint`` and every number finite); a damaged file is a FlowError naming it and
+    its key (delete it: the frequency is computed again)."""
+    check = NpzCheck.read(path, FlowError, "frequency file")
+    check.keys(("omega", "fingerprint"))
+    check.scalar("omega")
+    for key, a in check.arrays.items():
+        if a.dtype.kind in "c":
+            check.complex(key)
+        elif a.dtype.kind in "biuf":
+            check.real(key)
+    return check
 
 
 def _done_fields(out: Path, ffp: str) -> dict[float, Path]:
     done = {}
     for f in sorted((out / FREQ_DIR).glob("q_*.npz")):
-        with np.load(f) as d:
-            if str(d["fingerprint"]) != ffp:
-                raise FlowError(
-                    f"{f} holds fields of another model or field map (fingerprint mismatch)"
-                )
-            done[float(d["omega"])] = f
+        check = NpzCheck.read(f, FlowError, "field file", only=("omega", "fingerprint"))
+        check.keys(("omega", "fingerprint"))
+        if check.text("fingerprint") != ffp:
+            raise FlowError(
+                f"{f} holds fields of another model or field map (fingerprint mismatch)"
+            )
+        done[check.scalar("omega")] = f
     return done
 
 
@@ -519,14 +534,13 @@ def run_sweep(
     def finish(w: float, T: np.ndarray, Q: np.ndarray | None, dt: float) -> None:
         if Q is not None:  # the field file first: a T file alone means "fields missing"
             qpath = out / FREQ_DIR / freq_name(w, "q")
-            tmp = qpath.with_suffix(".tmp.npz")
             q = np.asarray(Q).reshape(*fshape, len(model.inputs))
-            np.savez(tmp, omega=w, q=q, fingerprint=ffp, model_fingerprint=fp, time_s=dt)
-            os.replace(tmp, qpath)
+            write_npz_atomic(
+                qpath,
+                {"omega": w, "q": q, "fingerprint": ffp, "model_fingerprint": fp, "time_s": dt},
+            )
         path = out / FREQ_DIR / freq_name(w)
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, omega=w, T=T, fingerprint=fp, time_s=dt)
-        os.replace(tmp, path)
+        write_npz_atomic(path, {"omega": w, "T": T, "fingerprint": fp, "time_s": dt})
         computed.append(float(w))
         say(
             f"  [{len(computed) + len(skipped)}/{om.size}] omega = {w:.6g}: {dt:.1f} s "
@@ -548,9 +562,15 @@ def run_sweep(
             with ProcessPoolExecutor(
                 max_workers=min(int(jobs), len(todo)), initializer=limit_worker_threads
             ) as pool:
-                futs = [pool.submit(_worker, str(mpath), float(w), ordering, solver) for w in todo]
-                for f in as_completed(futs):
-                    finish(*f.result())
+                try:
+                    futs = [
+                        pool.submit(_worker, str(mpath), float(w), ordering, solver) for w in todo
+                    ]
+                    for f in as_completed(futs):
+                        finish(*f.result())
+                except KeyboardInterrupt:
+                    stop_pool(pool)
+                    raise
         mpath.unlink(missing_ok=True)
     path = assemble(out)
     dt = time.perf_counter() - t0
@@ -572,23 +592,23 @@ def assemble(out: str | Path) -> Path:
         raise FlowError(f"no frequency responses in {out / FREQ_DIR}")
     om = np.array(sorted(done))
     sx = dict(meta.get("sensor_x", {}))
-    T = []
-    for w in om:
-        with np.load(done[w]) as d:
-            T.append(d["T"])
+    shape = (len(meta["outputs"]), len(meta["inputs"]))
+    T = [frequency_file(done[w]).complex("T", shape=shape) for w in om]
     path = out / RESPONSES
-    np.savez(
+    write_npz_atomic(
         path,
-        omegas=om,
-        T=np.array(T),
-        outputs=np.array(meta["outputs"]),
-        inputs=np.array(meta["inputs"]),
-        probe_x=np.array(meta["probe_x"], dtype=float),
-        case=meta["case"],
-        profile=meta["profile"],
-        fingerprint=meta["fingerprint"],
-        sensor_names=np.array(list(sx), dtype=str),
-        sensor_x=np.array(list(sx.values()), float),
+        {
+            "omegas": om,
+            "T": np.array(T),
+            "outputs": np.array(meta["outputs"]),
+            "inputs": np.array(meta["inputs"]),
+            "probe_x": np.array(meta["probe_x"], dtype=float),
+            "case": meta["case"],
+            "profile": meta["profile"],
+            "fingerprint": meta["fingerprint"],
+            "sensor_names": np.array(list(sx), dtype=str),
+            "sensor_x": np.array(list(sx.values()), float),
+        },
     )
     fm = meta.get("fields")
     if fm is not None:
@@ -602,24 +622,24 @@ def _assemble_fields(out: Path, meta: dict, fm: dict) -> Path | None:
     if not done:
         return None
     om = np.array(sorted(done))
-    with np.load(done[om[0]]) as d:
-        q_shape = d["q"].shape
+    first = NpzCheck.read(done[om[0]], FlowError, "field file")
+    first.keys(("q",))
+    q_shape = first.arrays["q"].shape
     path = out / FIELDS
-    tmp = Path(str(path) + ".tmp.npz")
-    np.savez(
-        tmp,
-        omegas=om,
-        files=np.array([done[w].name for w in om]),
-        q_shape=np.array(q_shape),
-        variables=np.array(fm["variables"]),
-        inputs=np.array(meta["inputs"]),
-        stride=np.array(fm["stride"]),
-        fingerprint=fm["fingerprint"],
-        model_fingerprint=meta["fingerprint"],
-        x=np.array(fm["x"], dtype=float),
-        y=np.array(fm["y"], dtype=float),
-        i=np.array(fm["i"], dtype=np.int64),
-        j=np.array(fm["j"], dtype=np.int64),
+    return write_npz_atomic(
+        path,
+        {
+            "omegas": om,
+            "files": np.array([done[w].name for w in om]),
+            "q_shape": np.array(q_shape),
+            "variables": np.array(fm["variables"]),
+            "inputs": np.array(meta["inputs"]),
+            "stride": np.array(fm["stride"]),
+            "fingerprint": fm["fingerprint"],
+            "model_fingerprint": meta["fingerprint"],
+            "x": np.array(fm["x"], dtype=float),
+            "y": np.array(fm["y"], dtype=float),
+            "i": np.array(fm["i"], dtype=np.int64),
+            "j": np.array(fm["j"], dtype=np.int64),
+        },
     )
-    os.replace(tmp, path)
-    return path

@@ -18,7 +18,6 @@ corrector, a step is halved when the corrector lands off the predicted branch).
 
 from __future__ import annotations
 
-import json
 import logging
 import multiprocessing as mp
 import time
@@ -40,6 +39,7 @@ from mackopt.flow.gas import Scales
 from mackopt.flow.stability.lst import LSTConfig, LSTSolver, Mode, viscosity_convention
 from mackopt.flow.stability.modes import classify, discrete_modes
 from mackopt.flow.stability.stations import StationBaseFlow, StationLSTSolver
+from mackopt.jsonio import write_json_atomic
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -139,7 +139,7 @@ class GrowthMap:
             "neutral_points": neutral_points(self),
             "meta": self.meta,
         }
-        Path(path).write_text(json.dumps(doc))
+        write_json_atomic(Path(path), doc, indent=None)
 
 
 def _nan_list(a: np.ndarray) -> list:
