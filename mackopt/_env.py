@@ -35,12 +35,18 @@ THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 def limit_worker_threads() -> None:
     """One BLAS/OpenMP thread in this (worker) process: the thread-count variables for the
     libraries loaded later, and ``threadpoolctl`` for those already loaded (a variable set
-    after numpy is loaded does nothing). Ctrl-C (SIGINT) is ignored: the parent process
-    handles it and ends the pool (:func:`stop_pool`), so a worker prints no traceback. The
-    initializer of every worker pool."""
+    after numpy is loaded does nothing). The initializer of every worker pool (with
+    :func:`pool_worker_init` for the local process pools)."""
     for var in THREAD_VARS:
         os.environ[var] = "1"
     threadpoolctl.threadpool_limits(1)
+
+
+def pool_worker_init() -> None:
+    """The initializer of a local process pool: :func:`limit_worker_threads`, and Ctrl-C
+    (SIGINT) ignored in the worker: the parent process handles it and ends the pool
+    (:func:`stop_pool`), so no worker prints a traceback."""
+    limit_worker_threads()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 

@@ -576,3 +576,24 @@ def test_every_write_goes_through_the_atomic_helpers():
             if name in WRITERS or writes_open:
                 bad.append(f"{path.relative_to(ROOT)}:{node.lineno} {name}")
     assert bad == []
+
+
+def test_stop_pool_ends_the_workers_at_once():
+    """After Ctrl-C a sweep's process pool is ended at once: pending tasks cancelled, the
+    running ones terminated (the workers ignore SIGINT themselves)."""
+    import time
+    from concurrent.futures import ProcessPoolExecutor
+
+    from mackopt._env import pool_worker_init, stop_pool
+
+    pool = ProcessPoolExecutor(max_workers=1, initializer=pool_worker_init)
+    futs = [pool.submit(time.sleep, 30) for _ in range(5)]
+    time.sleep(0.5)
+    procs = list(pool._processes.values())
+    t0 = time.perf_counter()
+    stop_pool(pool)
+    for p in procs:
+        p.join(10)
+        assert not p.is_alive()
+    assert time.perf_counter() - t0 < 10
+    assert futs[-1].cancelled()  # (one or two were already handed to the worker)

@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from mackopt._dask import dask_map
-from mackopt._env import limit_worker_threads, stop_pool
+from mackopt._env import pool_worker_init, stop_pool
 from mackopt._npz import write_npz_atomic
 from mackopt._progress import Progress, reporter
 from mackopt.errors import FlowError
@@ -198,7 +198,7 @@ def run_resolvent_sweep(
         _save(mpath, A, norm)
         try:
             with ProcessPoolExecutor(
-                max_workers=min(int(jobs), len(todo)), initializer=limit_worker_threads
+                max_workers=min(int(jobs), len(todo)), initializer=pool_worker_init
             ) as pool:
                 try:
                     futs = [

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mackopt._env import THREAD_VARS, environ, limit_worker_threads
+from mackopt._env import THREAD_VARS, environ, pool_worker_init, stop_pool
 from mackopt._plot import finish, panels
 from mackopt._progress import Progress, reporter
 from mackopt.errors import FlowError
@@ -332,7 +332,7 @@ def solver_for(
 
 
 def _worker_init(base_flow: StationBaseFlow | None = None) -> None:
-    limit_worker_threads()
+    pool_worker_init()  # one thread; Ctrl-C left to the parent (stop_pool)
     if base_flow is not None:  # sent once per worker; the tasks carry its token
         _BASES.clear()
         _BASES[base_flow.token] = base_flow
@@ -597,7 +597,11 @@ def growth_map(
             with ProcessPoolExecutor(
                 config.workers, mp_context=ctx, initializer=_worker_init, initargs=(base_flow,)
             ) as pool:
-                run_all(lambda fn, it: pool.map(fn, it, chunksize=1))
+                try:
+                    run_all(lambda fn, it: pool.map(fn, it, chunksize=1))
+                except KeyboardInterrupt:
+                    stop_pool(pool)
+                    raise
     t_map = time.perf_counter() - t1
     meta = {
         "case": case.name,
