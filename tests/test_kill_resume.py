@@ -84,7 +84,10 @@ def test_killed_worker_start_is_rerun_or_recorded_as_crashed(tmp_path):
             for f in sorted(holds.glob("*.pid")):
                 if f.name not in killed:
                     killed.append(f.name)
-                    os.kill(int(f.read_text()), signal.SIGKILL)
+                    try:
+                        os.kill(int(f.read_text()), signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass  # already ended with the pool of a worker killed before
             time.sleep(0.02)
 
     thread = threading.Thread(target=killer, daemon=True)

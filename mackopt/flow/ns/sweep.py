@@ -34,9 +34,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 import time
-import zipfile
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -47,7 +45,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from mackopt._dask import dask_map
-from mackopt._env import limit_worker_threads
+from mackopt._env import pool_worker_init, stop_pool
+from mackopt._npz import NpzCheck, write_npz_atomic
 from mackopt._progress import Progress, reporter
 from mackopt.errors import FlowError, StaleRecordsError
 from mackopt.flow.ns.forcing import (
@@ -239,9 +238,9 @@ class SweepModel:
     def save(self, path: Path, fields: bool = False) -> None:
         """A, B, C (and the field map's F with ``fields``) for the worker processes."""
         extra = sparse_arrays("F", self.fields.F) if fields and self.fields is not None else {}
-        tmp = Path(str(path) + ".tmp.npz")
-        np.savez(tmp, B=self.B, **sparse_arrays("A", self.A), **sparse_arrays("C", self.C), **extra)
-        os.replace(tmp, path)
+        write_npz_atomic(
+            path, {"B": self.B, **sparse_arrays("A", self.A), **sparse_arrays("C", self.C), **extra}
+        )
 
 
 def _load_matrices(path: str | Path):
@@ -402,9 +401,7 @@ def _prepare_fields(model: SweepModel, out: Path, fp: str) -> str:
         )
     if old is None:
         meta["fields"] = _fields_meta(fm, ffp)
-        tmp = meta_path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(meta, indent=1))
-        os.replace(tmp, meta_path)
+        write_json_atomic(meta_path, meta)
     return ffp
 
 
@@ -499,13 +496,10 @@ def _read_freq(f: Path, log: Callable[..., None] | None) -> tuple[float, str] | 
     """``(omega, fingerprint)`` of a frequency file; an unreadable one (half-written,
     truncated) is set aside with a warning and None returned."""
     try:
-        with np.load(f, allow_pickle=False) as d:
-            omega, fp = float(d["omega"]), str(d["fingerprint"])
-            for name in d.files:  # every array read in full: a truncated member fails here
-                d[name]
-        return omega, fp
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-        set_aside(f, f"{type(exc).__name__}: {exc}", log)
+        check = frequency_file(f)  # every array read in full and checked
+        return check.scalar("omega"), check.text("fingerprint")
+    except FlowError as exc:
+        set_aside(f, str(exc), log)
         return None
 
 
@@ -528,6 +522,21 @@ def done_files(
             raise FlowError(f"{f} belongs to another model (fingerprint mismatch)")
         done[got[0]] = f
     return done
+
+
+def frequency_file(path: Path) -> NpzCheck:
+    """The checked arrays of one frequency file of a sweep directory (``omega``, the
+    ``fingerprint`` and every number finite); a damaged file is a FlowError naming it and
+    its key."""
+    check = NpzCheck.read(path, FlowError, "frequency file")
+    check.keys(("omega", "fingerprint"))
+    check.scalar("omega")
+    for key, a in check.arrays.items():
+        if a.dtype.kind in "c":
+            check.complex(key)
+        elif a.dtype.kind in "biuf":
+            check.real(key)
+    return check
 
 
 def _done_fields(out: Path, ffp: str, log: Callable[..., None] | None = None) -> dict[float, Path]:
@@ -614,14 +623,13 @@ def run_sweep(
     def finish(w: float, T: np.ndarray, Q: np.ndarray | None, dt: float) -> None:
         if Q is not None:  # the field file first: a T file alone means "fields missing"
             qpath = out / FREQ_DIR / freq_name(w, "q")
-            tmp = qpath.with_suffix(".tmp.npz")
             q = np.asarray(Q).reshape(*fshape, len(model.inputs))
-            np.savez(tmp, omega=w, q=q, fingerprint=ffp, model_fingerprint=fp, time_s=dt)
-            os.replace(tmp, qpath)
+            write_npz_atomic(
+                qpath,
+                {"omega": w, "q": q, "fingerprint": ffp, "model_fingerprint": fp, "time_s": dt},
+            )
         path = out / FREQ_DIR / freq_name(w)
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, omega=w, T=T, fingerprint=fp, time_s=dt)
-        os.replace(tmp, path)
+        write_npz_atomic(path, {"omega": w, "T": T, "fingerprint": fp, "time_s": dt})
         computed.append(float(w))
         say(
             f"  [{len(computed) + len(skipped)}/{om.size}] omega = {w:.6g}: {dt:.1f} s "
@@ -641,11 +649,17 @@ def run_sweep(
         else:
             model.save(mpath, fields=fields)
             with ProcessPoolExecutor(
-                max_workers=min(int(jobs), len(todo)), initializer=limit_worker_threads
+                max_workers=min(int(jobs), len(todo)), initializer=pool_worker_init
             ) as pool:
-                futs = [pool.submit(_worker, str(mpath), float(w), ordering, solver) for w in todo]
-                for f in as_completed(futs):
-                    finish(*f.result())
+                try:
+                    futs = [
+                        pool.submit(_worker, str(mpath), float(w), ordering, solver) for w in todo
+                    ]
+                    for f in as_completed(futs):
+                        finish(*f.result())
+                except KeyboardInterrupt:
+                    stop_pool(pool)
+                    raise
         mpath.unlink(missing_ok=True)
     path = assemble(out)
     dt = time.perf_counter() - t0
@@ -667,23 +681,23 @@ def assemble(out: str | Path) -> Path:
         raise FlowError(f"no frequency responses in {out / FREQ_DIR}")
     om = np.array(sorted(done))
     sx = dict(meta.get("sensor_x", {}))
-    T = []
-    for w in om:
-        with np.load(done[w]) as d:
-            T.append(d["T"])
+    shape = (len(meta["outputs"]), len(meta["inputs"]))
+    T = [frequency_file(done[w]).complex("T", shape=shape) for w in om]
     path = out / RESPONSES
-    np.savez(
+    write_npz_atomic(
         path,
-        omegas=om,
-        T=np.array(T),
-        outputs=np.array(meta["outputs"]),
-        inputs=np.array(meta["inputs"]),
-        probe_x=np.array(meta["probe_x"], dtype=float),
-        case=meta["case"],
-        profile=meta["profile"],
-        fingerprint=meta["fingerprint"],
-        sensor_names=np.array(list(sx), dtype=str),
-        sensor_x=np.array(list(sx.values()), float),
+        {
+            "omegas": om,
+            "T": np.array(T),
+            "outputs": np.array(meta["outputs"]),
+            "inputs": np.array(meta["inputs"]),
+            "probe_x": np.array(meta["probe_x"], dtype=float),
+            "case": meta["case"],
+            "profile": meta["profile"],
+            "fingerprint": meta["fingerprint"],
+            "sensor_names": np.array(list(sx), dtype=str),
+            "sensor_x": np.array(list(sx.values()), float),
+        },
     )
     fm = meta.get("fields")
     if fm is not None:
@@ -697,24 +711,24 @@ def _assemble_fields(out: Path, meta: dict, fm: dict) -> Path | None:
     if not done:
         return None
     om = np.array(sorted(done))
-    with np.load(done[om[0]]) as d:
-        q_shape = d["q"].shape
+    first = NpzCheck.read(done[om[0]], FlowError, "field file")
+    first.keys(("q",))
+    q_shape = first.arrays["q"].shape
     path = out / FIELDS
-    tmp = Path(str(path) + ".tmp.npz")
-    np.savez(
-        tmp,
-        omegas=om,
-        files=np.array([done[w].name for w in om]),
-        q_shape=np.array(q_shape),
-        variables=np.array(fm["variables"]),
-        inputs=np.array(meta["inputs"]),
-        stride=np.array(fm["stride"]),
-        fingerprint=fm["fingerprint"],
-        model_fingerprint=meta["fingerprint"],
-        x=np.array(fm["x"], dtype=float),
-        y=np.array(fm["y"], dtype=float),
-        i=np.array(fm["i"], dtype=np.int64),
-        j=np.array(fm["j"], dtype=np.int64),
+    return write_npz_atomic(
+        path,
+        {
+            "omegas": om,
+            "files": np.array([done[w].name for w in om]),
+            "q_shape": np.array(q_shape),
+            "variables": np.array(fm["variables"]),
+            "inputs": np.array(meta["inputs"]),
+            "stride": np.array(fm["stride"]),
+            "fingerprint": fm["fingerprint"],
+            "model_fingerprint": meta["fingerprint"],
+            "x": np.array(fm["x"], dtype=float),
+            "y": np.array(fm["y"], dtype=float),
+            "i": np.array(fm["i"], dtype=np.int64),
+            "j": np.array(fm["j"], dtype=np.int64),
+        },
     )
-    os.replace(tmp, path)
-    return path

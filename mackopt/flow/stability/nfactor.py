@@ -18,7 +18,6 @@ corrector, a step is halved when the corrector lands off the predicted branch).
 
 from __future__ import annotations
 
-import json
 import logging
 import multiprocessing as mp
 import time
@@ -30,7 +29,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mackopt._env import THREAD_VARS, environ, limit_worker_threads
+from mackopt._env import THREAD_VARS, environ, pool_worker_init, stop_pool
 from mackopt._plot import finish, panels
 from mackopt._progress import Progress, reporter
 from mackopt.errors import FlowError
@@ -40,6 +39,7 @@ from mackopt.flow.gas import Scales
 from mackopt.flow.stability.lst import LSTConfig, LSTSolver, Mode, viscosity_convention
 from mackopt.flow.stability.modes import classify, discrete_modes
 from mackopt.flow.stability.stations import StationBaseFlow, StationLSTSolver
+from mackopt.jsonio import write_json_atomic
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -139,7 +139,7 @@ class GrowthMap:
             "neutral_points": neutral_points(self),
             "meta": self.meta,
         }
-        Path(path).write_text(json.dumps(doc))
+        write_json_atomic(Path(path), doc, indent=None)
 
 
 def _nan_list(a: np.ndarray) -> list:
@@ -332,7 +332,7 @@ def solver_for(
 
 
 def _worker_init(base_flow: StationBaseFlow | None = None) -> None:
-    limit_worker_threads()
+    pool_worker_init()  # one thread; Ctrl-C left to the parent (stop_pool)
     if base_flow is not None:  # sent once per worker; the tasks carry its token
         _BASES.clear()
         _BASES[base_flow.token] = base_flow
@@ -597,7 +597,11 @@ def growth_map(
             with ProcessPoolExecutor(
                 config.workers, mp_context=ctx, initializer=_worker_init, initargs=(base_flow,)
             ) as pool:
-                run_all(lambda fn, it: pool.map(fn, it, chunksize=1))
+                try:
+                    run_all(lambda fn, it: pool.map(fn, it, chunksize=1))
+                except KeyboardInterrupt:
+                    stop_pool(pool)
+                    raise
     t_map = time.perf_counter() - t1
     meta = {
         "case": case.name,
