@@ -68,7 +68,8 @@ from mackopt.synthesis import (  # noqa: E402
     SynthesisProblem,
     SynthesisSolver,
 )
-from mackopt.synthesis.plant import romset_plant  # noqa: E402
+from mackopt.synthesis.plant import resonant_band, romset_plant  # noqa: E402
+from mackopt.synthesis.regions import PoleRequirement  # noqa: E402
 from mackopt.synthesis.testcases import paper_weights, synthetic_noise_amplifier  # noqa: E402
 
 DEFAULT_OUT = Path("benchmarks/results/synth_paper_size.json")
@@ -86,9 +87,14 @@ _ITER_LINE = re.compile(r"^\s*(\d+)r?\s+([-+]?\d\.\d+e[-+]\d+)\s+(\d\.\d+e[-+]\d
 
 
 # ---------------------------------------------------------------------------- the problem
-def paper_size_problem(formulation: str = DEFAULT_FORMULATION, **solver_options: Any):
+def paper_size_problem(
+    formulation: str = DEFAULT_FORMULATION, pole_bound: float | None = None, **solver_options: Any
+):
     """The paper-size synthesis problem (see the module docstring).
 
+    ``pole_bound``: the controller's poles in ``|s| <= pole_bound * w_band`` (a
+    ``controller_poles`` requirement; ``w_band`` the upper edge of the plant's resonant
+    band, rad/s), as the shipped paper problems; None: no bound (the benchmark's problem).
     ``solver_options`` are passed to :class:`SolverOptions` (``max_iter``, ``ipopt``...).
     """
     rs = synthetic_noise_amplifier(n_sensors=6, setup="feedback", orders="paper", seed=0)
@@ -98,9 +104,13 @@ def paper_size_problem(formulation: str = DEFAULT_FORMULATION, **solver_options:
         Requirement("hinf", "S", role="constraint", bound=1.0, left_weight=0.5, name="hinf:S"),
         Requirement("hinf", "KS", role="constraint", bound=1.0, left_weight=wks, name="hinf:KS"),
     ]
+    plant = romset_plant(rs)
+    if pole_bound is not None:
+        w_band = resonant_band(plant.A)[1]
+        reqs.append(PoleRequirement("controller_poles", max_frequency=pole_bound * w_band))
     structure = ControllerStructure("tridiagonal", order=5, ny=1, nu=1, strictly_proper=True)
     return SynthesisProblem(
-        plant=romset_plant(rs),
+        plant=plant,
         structure=structure,
         requirements=reqs,
         combine="max",
@@ -710,6 +720,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         '\'{"controller_max_frequency": 10, "max_frequency_form": "disk"}\' (a different '
         "problem: the targets are for the problem without them)",
     )
+    p.add_argument(
+        "--pole-bound",
+        type=float,
+        default=None,
+        metavar="FACTOR",
+        help="bound the controller's poles at FACTOR times the upper edge of the plant's "
+        "resonant band (a controller_poles requirement, as the shipped paper problems with "
+        "FACTOR 10; default: no bound)",
+    )
     p.add_argument("--out", type=Path, default=None, help=f"JSON output (default {DEFAULT_OUT})")
     p.add_argument("-v", "--verbose", action="store_true", help="one line per batch start")
     p.add_argument("--_child", help=argparse.SUPPRESS)
@@ -750,7 +769,9 @@ def main(argv: list[str] | None = None) -> int:
     opts.update(args.solver_options)
     if args.solver_options:
         _log(f"extra solver options (not the benchmark's problem): {args.solver_options}")
-    problem = paper_size_problem(DEFAULT_FORMULATION, **opts)
+    if args.pole_bound is not None:
+        _log(f"controller poles bounded at {args.pole_bound:g} x the plant's band")
+    problem = paper_size_problem(DEFAULT_FORMULATION, args.pole_bound, **opts)
     solver = SynthesisSolver(problem)
     builds: dict[str, float | None] = {DEFAULT_FORMULATION: solver.build_time_s}
 
@@ -777,6 +798,7 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "synth_paper_size",
         "problem": _problem_info(),
         "extra_solver_options": args.solver_options,
+        "pole_bound_factor": args.pole_bound,
         "environment": _environment(),
         "settings": {
             "quick": args.quick,

@@ -1,5 +1,6 @@
 """Temporary environment variables (for libraries that read their settings from the
-environment: MKL PARDISO's out-of-core mode, thread counts of spawned workers)."""
+environment: MKL PARDISO's out-of-core mode, thread counts of spawned workers), and the
+memory available to a new allocation."""
 
 from __future__ import annotations
 
@@ -57,3 +58,19 @@ def stop_pool(pool: Executor) -> None:
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in procs:
         proc.terminate()
+
+
+def available_memory() -> float:
+    """Bytes available to a new allocation: ``MemAvailable`` (/proc/meminfo), else the
+    physical memory (``os.sysconf``), else infinity."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:  # pragma: no cover - not Linux
+        pass
+    try:  # pragma: no cover
+        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover
+        return float("inf")

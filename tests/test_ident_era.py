@@ -174,3 +174,25 @@ def test_order_for_error_target_holds_after_unstable_modes_are_removed():
     ok = order_for_error(Y, dt, 1.5 * removed_after, unstable="remove")
     assert ok.error_after <= 1.5 * removed_after
     assert np.abs(np.linalg.eigvals(np.asarray(ok.sys.A))).max() < 1
+
+
+def test_hankel_memory_bounds_the_measured_peak_and_guards_the_run(monkeypatch):
+    """The memory estimate of ERA against the peak that tracemalloc measures (NumPy and the
+    LAPACK workspace scipy allocates through NumPy): at least the peak, at most 3x it; with
+    less memory available than the estimate, ERA refuses up front with the estimate."""
+    import importlib
+    import tracemalloc
+
+    era_mod = importlib.import_module("mackopt.ident.era")  # the package's era is the function
+
+    sysd = _random_discrete(6, 1, 1, seed=3, dt=1.0)
+    h = markov_parameters(sysd, 1201)
+    tracemalloc.start()
+    era(h, 1.0, order=6, rows=600, cols=600)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    est = era_mod.hankel_memory(600, 600)
+    assert peak <= est <= 3 * peak
+    monkeypatch.setattr(era_mod, "available_memory", lambda: est / 2)
+    with pytest.raises(IdentError, match=r"need about .* GiB, more than"):
+        era(h, 1.0, order=6, rows=600, cols=600)

@@ -4,6 +4,7 @@ versions. The references are uninterrupted runs of the same computations."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -55,6 +56,34 @@ def _kill_when(proc: subprocess.Popen, ready, timeout: float = 60.0) -> None:
     pytest.fail("the run never reached the point of the kill")
 
 
+@contextlib.contextmanager
+def _killing_holders(holds: Path):
+    """While inside, SIGKILL every process that writes its pid to ``holds/*.pid``
+    (``FakeFactory(hold_on=...)``); yields the names of the pid files met, in order."""
+    holds.mkdir()
+    stop = threading.Event()
+    killed: list[str] = []
+
+    def killer() -> None:
+        while not stop.is_set():
+            for f in sorted(holds.glob("*.pid")):
+                if f.name not in killed:
+                    killed.append(f.name)
+                    try:
+                        os.kill(int(f.read_text()), signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass  # already ended with the pool of a worker killed before
+            time.sleep(0.02)
+
+    thread = threading.Thread(target=killer, daemon=True)
+    thread.start()
+    try:
+        yield killed
+    finally:
+        stop.set()
+        thread.join()
+
+
 def _npz(path: Path, skip: tuple[str, ...] = ()) -> dict:
     with np.load(path, allow_pickle=False) as d:
         return {k: np.array(d[k]) for k in d.files if k not in skip}
@@ -75,32 +104,12 @@ def test_killed_worker_start_is_rerun_or_recorded_as_crashed(tmp_path):
     summary says which, and a rerun with ``retry_errors`` completes the same best."""
     problem = make_problem()
     holds = tmp_path / "holds"
-    holds.mkdir()
-    stop = threading.Event()
-    killed: list[str] = []
-
-    def killer() -> None:
-        while not stop.is_set():
-            for f in sorted(holds.glob("*.pid")):
-                if f.name not in killed:
-                    killed.append(f.name)
-                    try:
-                        os.kill(int(f.read_text()), signal.SIGKILL)
-                    except ProcessLookupError:
-                        pass  # already ended with the pool of a worker killed before
-            time.sleep(0.02)
-
-    thread = threading.Thread(target=killer, daemon=True)
-    thread.start()
     factory = FakeFactory(hold_on=((1, 1), (3, 2)), hold_dir=str(holds))
-    try:
+    with _killing_holders(holds) as killed:
         res = run_batch(
             problem, 6, seed=5, jobs=2, out_dir=tmp_path / "b", progress=False,
             solver_factory=factory,
         )  # fmt: skip
-    finally:
-        stop.set()
-        thread.join()
     assert sorted(killed) == ["start_1.1.pid", "start_3.1.pid", "start_3.2.pid"]
     s = res.summary
     assert s["crashed"] == [3] and 1 in s["rerun_after_crash"] and 3 not in s["rerun_after_crash"]
@@ -115,6 +124,63 @@ def test_killed_worker_start_is_rerun_or_recorded_as_crashed(tmp_path):
     )  # fmt: skip
     assert again.summary["crashed"] == [] and solutions(again) == solutions(local)
     assert again.best_verified["start"] == local.best_verified["start"]
+
+
+def test_lost_dask_worker_has_its_start_run_on_another(tmp_path):
+    """A Dask worker process killed (SIGKILL) in the middle of start 2: the scheduler runs
+    the start again on a live worker, and the batch ends with every start's uninterrupted
+    result."""
+    distributed = pytest.importorskip("distributed")
+    problem = make_problem()
+    holds = tmp_path / "holds"
+    local = run_batch(problem, 5, seed=3, jobs=1, progress=False, solver_factory=FakeFactory())
+    with (
+        _killing_holders(holds) as killed,
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+    ):
+        res = run_batch(
+            problem, 5, seed=3, scheduler=cluster.scheduler_address,
+            out_dir=tmp_path / "b", progress=False,
+            solver_factory=FakeFactory(hold_on=((2, 1),), hold_dir=str(holds)),
+        )  # fmt: skip
+    assert killed == ["start_2.1.pid"]
+    assert [r["status"] for r in res.records] == ["ok"] * 5
+    assert solutions(res) == solutions(local)
+
+
+def _result_doc(d: Path) -> dict:
+    """result.json of a run without its timings and the batch's run-dependent keys."""
+    doc = json.loads((d / "result.json").read_text())
+    doc.pop("timings", None)
+    for key in ("wall_time_s", "resumed", "out_dir"):
+        doc["batch"].pop(key, None)
+    return doc
+
+
+def test_killed_run_driver_after_the_batch_resumes_to_the_same_result(tmp_path):
+    """`mackopt run` killed (SIGKILL) after its batch, during the evaluation and report: the
+    rerun resumes the batch from its records and writes the result of an uninterrupted
+    run."""
+    text = (EXAMPLES / "gl_feedback.toml").read_text()
+    text = text.replace('romset = "../models/', f'romset = "{(ROOT / "models").as_posix()}/')
+    p = tmp_path / "gl_feedback.toml"
+    p.write_text(text)
+    args = ["run", str(p), "--starts", "2", "--jobs", "1", "-q"]
+    assert main([*args, "--out", str(tmp_path / "ref")]) == 0
+    out = tmp_path / "k"
+    code = (
+        f"import sys; from mackopt.cli import main; sys.exit(main({[*args, '--out', str(out)]!r}))"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], env=_env(), stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    _kill_when(proc, lambda: len(list((out / "starts").glob("*.json"))) == 2)
+    assert not (out / "result.json").exists()
+    assert main([*args, "--out", str(out)]) == 0
+    assert _result_doc(out) == _result_doc(tmp_path / "ref")
 
 
 def test_killed_synth_driver_resumes_to_the_same_best(tmp_path):

@@ -318,3 +318,36 @@ def test_plant_with_feedthrough_from_u_to_y():
     ref = minimize_scalar(norm, bounds=(-20.0, -1.0 - 1e-6), method="bounded",
                           options={"xatol": 1e-10})  # fmt: skip
     assert res.objective == pytest.approx(ref.fun, rel=1e-6)
+
+
+def test_start_wall_time_limit_ends_the_start_with_its_best_verified_iterate():
+    """``max_wall_s``: AC15 at order 0 needs more than 0.5 s of solves; the start stops at
+    the limit (to one IPOPT iteration and the final verification) and reports its best
+    verified controller, whose objective is its exact norm, with a note."""
+    import dataclasses
+
+    prob = _compleib("AC15", "static", 0)
+    prob.options = dataclasses.replace(prob.options, max_wall_s=0.5)
+    solver = SynthesisSolver(prob)
+    res = solver.solve(solver.initial_point(0))
+    assert any("wall-time limit" in n for n in res.notes)
+    assert res.time_s < 0.5 + 5.0
+    assert res.verified  # the guard keeps the stopped solve's iterate stabilizing
+    cl = prob.plant.closed_loop(res.controller)
+    assert hinf_norm(cl)[0] == pytest.approx(res.objective, rel=1e-9)
+    with pytest.raises(RequirementError, match="max_wall_s"):
+        dataclasses.replace(prob.options, max_wall_s=-1.0)
+
+
+def test_pole_requirements_are_listed_with_the_norms_in_the_report():
+    """The report's requirement table holds a pole requirement: its region and its exact
+    largest relative violation (K = -2/(s + 2) against |s| <= 5: (2 - 5)/5)."""
+    from mackopt.analysis.design import requirement_values
+
+    bound = PoleRequirement("controller_poles", max_frequency=5.0, name="band")
+    prob = SynthesisProblem(FEEDTHROUGH, FIRST_ORDER, [Requirement("hinf", "P"), bound])
+    K = control.ss([[-2.0]], [[1.0]], [[-2.0]], [[0.0]])
+    vals = {v.name: v for v in requirement_values(prob, K, {})}
+    assert vals["band"].region == "|s| <= 5" and vals["band"].satisfied
+    assert vals["band"].value == pytest.approx(-0.6)
+    assert vals["hinf:P"].value == pytest.approx(hinf_norm(prob.plant.closed_loop(K))[0])

@@ -75,6 +75,7 @@ from mackopt.jsonio import as_float
 from mackopt.lti import structural_minimal
 from mackopt.synthesis.multistart import BatchResult, controller_from_record, problem_fingerprint
 from mackopt.synthesis.plant import LFTPlant
+from mackopt.synthesis.regions import PoleRequirement
 from mackopt.synthesis.requirements import SynthesisProblem
 from mackopt.synthesis.verify import Verification, verify
 
@@ -86,6 +87,7 @@ __all__ = [
     "FigureData",
     "FullModelEvaluation",
     "RequirementValue",
+    "requirement_values",
     "bound_panels",
     "controller_bode",
     "evaluate_design",
@@ -110,6 +112,7 @@ class RequirementValue:
     weight: float
     value: float
     satisfied: bool | None
+    region: str = ""  # pole requirements: the region; value = largest relative violation
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -362,10 +365,12 @@ def controller_bode(
 
 
 # ---------------------------------------------------------------------------- evaluation
-def _requirements(
+def requirement_values(
     problem: SynthesisProblem, K: control.StateSpace, rec: dict
 ) -> list[RequirementValue]:
-    """The requirements with their exact values (the record's verification, else verify)."""
+    """The requirements of ``problem`` with their exact values for ``K`` (those of the
+    batch record ``rec``'s verification, else a new verification), pole requirements
+    included (``region``; value: the largest relative violation, <= 0 inside)."""
     v = rec.get("verification") or {}
     norms = v.get("norms") or {}
     sat = v.get("satisfied") or {}
@@ -384,7 +389,32 @@ def _requirements(
             satisfied=sat.get(r.name),
         )
         for r in problem.requirements
+    ] + [
+        RequirementValue(
+            name=r.name,
+            kind=r.kind,
+            channel="K" if r.kind == "controller_poles" else "loop",
+            role="constraint",
+            bound=None,
+            weight=1.0,
+            value=as_float(norms.get(r.name)),
+            satisfied=sat.get(r.name),
+            region=_region_text(r),
+        )
+        for r in problem.pole_requirements
     ]
+
+
+def _region_text(r: PoleRequirement) -> str:
+    """``Re(s) <= -a, zeta >= z, |s| <= w`` of a pole requirement (rad/s)."""
+    parts = []
+    if r.min_decay > 0:
+        parts.append(f"Re(s) <= -{r.min_decay:g}")
+    if r.min_damping > 0:
+        parts.append(f"damping >= {r.min_damping:g}")
+    if r.max_frequency is not None:
+        parts.append(f"|s| <= {r.max_frequency:g}")
+    return ", ".join(parts)
 
 
 def _frequency_data_full(
@@ -450,7 +480,7 @@ def evaluate_design(
 
     # -- ROM: requirements, per-sensor H2, margins
     t = time.perf_counter()
-    reqs = _requirements(problem, K, rec)
+    reqs = requirement_values(problem, K, rec)
     rom_ev = evaluate_controller(plant, K, setup) if noise_amp else None
     G = loop_plant(plant) if setup == "feedback" else None
     margins = loop_margins(G, K) if G is not None else None

@@ -26,6 +26,7 @@ import control
 import numpy as np
 import scipy.linalg as sla
 
+from mackopt._env import available_memory
 from mackopt.errors import IdentError
 
 __all__ = [
@@ -33,6 +34,7 @@ __all__ = [
     "EraResult",
     "as_response_array",
     "era",
+    "hankel_memory",
     "hankel_sizes",
     "markov_parameters",
     "order_for_error",
@@ -197,6 +199,26 @@ class _Prepared:
         return relative_error(markov_parameters(sysd, self.h.shape[2]), self.h)
 
 
+def hankel_memory(rows: int, cols: int) -> float:
+    """Peak bytes of ERA on a ``rows x cols`` Hankel matrix (float64): the matrix with its
+    last block column, the Fortran copy for LAPACK, the factors ``U`` and ``Vt`` and the
+    divide-and-conquer SVD's workspace (about ``4 k^2 + 7 k`` doubles, ``k = min``)."""
+    k = min(rows, cols)
+    return 8.0 * (2 * rows * cols + rows * k + k * cols + 4 * k * k + 7 * k)
+
+
+def _check_memory(rows: int, cols: int) -> None:
+    need = hankel_memory(rows, cols)
+    avail = available_memory()
+    if need > avail:
+        gib = 2.0**30
+        raise IdentError(
+            f"ERA: the Hankel matrix ({rows} x {cols}) and its SVD need about "
+            f"{need / gib:.1f} GiB, more than the {avail / gib:.1f} GiB available; lower "
+            "max_dim (or rows/cols), or decimate the data"
+        )
+
+
 def _config(config: EraConfig | None, overrides: dict[str, Any]) -> EraConfig:
     cfg = config or EraConfig()
     return EraConfig(**{**cfg.__dict__, **overrides}) if overrides else cfg
@@ -235,6 +257,7 @@ def _prepare(Y: Any, dt: float, cfg: EraConfig) -> _Prepared:
     if cfg.form not in ("markov", "sampled"):
         raise IdentError(f"ERA form must be 'markov' or 'sampled', got {cfg.form!r}")
     first = 0 if cfg.form == "sampled" else 1
+    _check_memory(q * m, p * n)
     H = _hankel(h, m, n + 1, first)  # [H0 | last block column]; H1 = H[:, p:] is a view
     U, s, Vt = _svd(H[:, : n * p])
     if s[0] <= 0:

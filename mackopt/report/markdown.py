@@ -280,6 +280,8 @@ def report_md(
     lines += ["|---|---|---|---|---|---|---|"]
     for r in doc["requirements"]:
         bw = f"< {_f(r['bound'])}" if r["role"] == "constraint" else f"weight {_f(r['weight'])}"
+        if r.get("region"):  # a pole requirement: value = largest relative violation
+            bw = f"poles in {r['region']} (value: largest relative violation, <= 0 inside)"
         ok = {True: "yes", False: "**no**", None: "-"}[r["satisfied"]]
         lines.append(
             f"| {r['name']} | {r['kind']} | {r['channel']} | {r['role']} | {_f(r['value'], 6)} "

@@ -5,6 +5,8 @@ that tests the iterates for a verified controller every few feasible iterations.
 
 from __future__ import annotations
 
+import time
+
 import casadi as ca
 import numpy as np
 
@@ -19,7 +21,8 @@ class DivergenceWatch(ca.Callback):
     iteration against 0.05 s; in the second case multipliers 1e7 -> 1e11 within ten
     iterations, 1-3.6 s each, until the 120 s wall-time limit, while they stay below 1e4
     on solves that converge, the problem being scaled). The start is better restarted.
-    Deterministic (no timing). ``reason`` names the test that fired."""
+    Deterministic (no timing) unless a ``deadline`` is set. ``reason`` names the test that
+    fired."""
 
     def __init__(
         self,
@@ -46,6 +49,9 @@ class DivergenceWatch(ca.Callback):
         #: per call (see ``SynthesisSolver._call``), for the polish of a run-away stall.
         self.verified = None
         self.verified_every, self.verified_feas = 5, 1e-2
+        #: optional ``time.monotonic()`` value past which the solve stops
+        #: (``Stopped_Wall_Limit``): the start's ``max_wall_s``, set per call
+        self.deadline: float | None = None
         self.reason: str | None = None
         self.reset(np.full(ng, -np.inf), np.full(ng, np.inf))
         self.construct(name, {})
@@ -86,6 +92,8 @@ class DivergenceWatch(ca.Callback):
             fired = "Diverged_Multipliers"
         elif self.run_count >= self.runaway_patience and viol < self.runaway_feas:
             fired = "Stopped_Runaway_Pole"
+        elif self.deadline is not None and time.monotonic() > self.deadline:
+            fired = "Stopped_Wall_Limit"
         elif (
             self.verified is not None
             and self.iter % self.verified_every == 0

@@ -90,6 +90,7 @@ class SynthesisSolver:
 
     def __init__(self, problem: SynthesisProblem):
         t0 = time.perf_counter()
+        self._deadline: float | None = None  # of the start under way (solve)
         self.problem = problem
         opts = problem.options
         s = problem.structure
@@ -905,6 +906,7 @@ class SynthesisSolver:
         sel = slice(None) if kg is None else kg
         watch.reset(np.asarray(args["lbg"], float)[sel], np.asarray(args["ubg"], float)[sel])
         watch.verified = self._verified_iterate(kx) if until_verified else None
+        watch.deadline = self._deadline
         if kx is not None:
             a = {"p": args["p"]}
             for k in ("x0", "lbx", "ubx", "lam_x0"):
@@ -1192,6 +1194,7 @@ class SynthesisSolver:
         guarded = 0  # rounds continued with the peaks the guard found missing
         rescaled = 0  # cold re-solves from a verified iterate far below the start's level
         relax_gaps = False  # the guard no longer rejects peaks at the grid's own frequencies
+        self._deadline = None if opts.max_wall_s is None else time.monotonic() + opts.max_wall_s
         ver0 = verify(prob, self.controller(theta))
         start_objective = initial_objective = ver0.objective
         if keep_initial:  # a verified user-given controller is the first candidate
@@ -1271,6 +1274,12 @@ class SynthesisSolver:
             converged = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
             if ver.verified and (best is None or ver.objective < best[1].objective):
                 best = (theta.copy(), ver, status)
+            if self._deadline is not None and time.monotonic() > self._deadline:
+                notes.append(
+                    f"stopped at the start's wall-time limit (max_wall_s = {opts.max_wall_s:g} "
+                    "s): its best verified iterate is reported"
+                )
+                break
             if (
                 status.startswith("Diverged")
                 and rescaled < opts.rescale_rounds

@@ -14,6 +14,7 @@ epigraph variable), with ``combine="sum"`` the sum of ``weight * norm**2``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import control
@@ -152,7 +153,10 @@ class SolverOptions:
     most ``guard_rounds`` times per start). ``rescale_rounds``: cold re-solves from a
     verified iterate whose objective fell below half the start's in a solve stopped by the
     divergence watch (the solve's scalings are those of its start). ``max_wall_time_s``:
-    wall time limit of one IPOPT solve (s). ``restarts``: re-solves from the start's initial
+    wall time limit of one IPOPT solve (s). ``max_wall_s``: wall time limit of one start,
+    all its solves together (s; None: none): the solve under way stops at the limit and the
+    start ends with its best verified iterate, with a note (results then depend on the
+    machine's speed). ``restarts``: re-solves from the start's initial
     controller when IPOPT stops without converging (``max_iter`` per cold solve, half of it
     per warm re-solve), with the local peaks of the stalled iterate added to the grid.
     ``controller_max_frequency``: bound (rad/s) on the controller's pole magnitudes (like
@@ -174,6 +178,7 @@ class SolverOptions:
     formulation: str = "eliminated"
     max_iter: int = 200
     max_wall_time_s: float = 120.0
+    max_wall_s: float | None = None
     restarts: int = 2
     controller_max_frequency: float | None = None
     max_frequency_form: str = "box"
@@ -216,6 +221,15 @@ class SolverOptions:
             raise RequirementError("track_window must be in (0, 1)")
         if self.grid_points < 10:
             raise RequirementError("grid_points must be at least 10")
+        if self.max_wall_s is not None and not (
+            isinstance(self.max_wall_s, (int, float))
+            and not isinstance(self.max_wall_s, bool)
+            and math.isfinite(self.max_wall_s)
+            and self.max_wall_s > 0
+        ):
+            raise RequirementError(
+                f"max_wall_s must be a positive number of seconds, got {self.max_wall_s!r}"
+            )
 
 
 @dataclass

@@ -45,7 +45,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
-from mackopt._env import environ
+from mackopt._env import available_memory, environ
 from mackopt.errors import FlowError
 
 __all__ = [
@@ -66,22 +66,6 @@ SOLVERS = ("auto", "pardiso", "splu")
 # SuperLU peak RSS per factor entry, measured (docs/flow-ns.md): real 27 B, complex 43 B
 _SPLU_BYTES = {False: 28.0, True: 44.0}
 _GIB = 2.0**30
-
-
-def available_memory() -> float:
-    """Bytes available to a new factorization: ``MemAvailable`` (/proc/meminfo), else the
-    physical memory (``os.sysconf``)."""
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return float(line.split()[1]) * 1024.0
-    except OSError:  # pragma: no cover - not Linux
-        pass
-    try:  # pragma: no cover
-        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):  # pragma: no cover
-        return float("inf")
 
 
 def _allowed(max_gib: float | None) -> tuple[float, str]:

@@ -510,8 +510,14 @@ def done_files(
     one belongs to another model). Temporary files of an interrupted write are removed,
     unreadable files set aside (``*.corrupt``, with a warning): their frequencies are
     computed again."""
+    return _done(out, f"{prefix}_*.npz", fp, log, "belongs to another model")
+
+
+def _done(
+    out: Path, pattern: str, fp: str, log: Callable[..., None] | None, other: str
+) -> dict[float, Path]:
     done = {}
-    for f in sorted((out / FREQ_DIR).glob(f"{prefix}_*.npz")):
+    for f in sorted((out / FREQ_DIR).glob(pattern)):
         if _is_tmp(f):
             f.unlink(missing_ok=True)
             continue
@@ -519,7 +525,7 @@ def done_files(
         if got is None:
             continue
         if got[1] != fp:
-            raise FlowError(f"{f} belongs to another model (fingerprint mismatch)")
+            raise FlowError(f"{f} {other} (fingerprint mismatch)")
         done[got[0]] = f
     return done
 
@@ -540,20 +546,7 @@ def frequency_file(path: Path) -> NpzCheck:
 
 
 def _done_fields(out: Path, ffp: str, log: Callable[..., None] | None = None) -> dict[float, Path]:
-    done = {}
-    for f in sorted((out / FREQ_DIR).glob("q_*.npz")):
-        if _is_tmp(f):
-            f.unlink(missing_ok=True)
-            continue
-        got = _read_freq(f, log)
-        if got is None:
-            continue
-        if got[1] != ffp:
-            raise FlowError(
-                f"{f} holds fields of another model or field map (fingerprint mismatch)"
-            )
-        done[got[0]] = f
-    return done
+    return _done(out, "q_*.npz", ffp, log, "holds fields of another model or field map")
 
 
 def has_frequency(done, w: float) -> bool:
