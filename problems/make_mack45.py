@@ -6,9 +6,11 @@ models/mack45_feedback.npz and models/mack45_feedforward.npz (models/make_mack45
 
 Every file: minimize max_i ||T_{z_i w}||_2 over its sensors, s.t. ||W_S S||inf < 1 with
 W_S = 0.5 (feedback) and ||W_KS KS||inf < 1, order-5 tridiagonal strictly proper stable
-controller, 8 starts, judged on models/mack45_responses.npz (the full model's frequency
-data); the six-sensor designs add the noisy-sensor study (50 % of the r.m.s. of y), and
-Fb6z and Ff6z the off-design full models present in models/ (``OFF_DESIGN``).
+controller whose poles lie within 10 times the plant's resonant band (``pole_bound``; the
+appendix C variant keeps its own disk), 8 starts, judged on models/mack45_responses.npz
+(the full model's frequency data); the six-sensor designs add the noisy-sensor study (50 %
+of the r.m.s. of y), and Fb6z and Ff6z the off-design full models present in models/
+(``OFF_DESIGN``).
 
 The paper gives no numbers for W_KS, only its role: a low-pass weight that limits the
 low-frequency actuator activity, active there for the feedback design. It is set here from

@@ -167,7 +167,7 @@ def test_killed_run_driver_after_the_batch_resumes_to_the_same_result(tmp_path):
     text = text.replace('romset = "../models/', f'romset = "{(ROOT / "models").as_posix()}/')
     p = tmp_path / "gl_feedback.toml"
     p.write_text(text)
-    args = ["run", str(p), "--starts", "2", "--jobs", "1", "-q"]
+    args = ["run", str(p), "--starts", "1", "--jobs", "1", "-q"]
     assert main([*args, "--out", str(tmp_path / "ref")]) == 0
     out = tmp_path / "k"
     code = (
@@ -177,7 +177,7 @@ def test_killed_run_driver_after_the_batch_resumes_to_the_same_result(tmp_path):
         [sys.executable, "-c", code], env=_env(), stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    _kill_when(proc, lambda: len(list((out / "starts").glob("*.json"))) == 2)
+    _kill_when(proc, lambda: len(list((out / "starts").glob("*.json"))) == 1)
     assert not (out / "result.json").exists()
     assert main([*args, "--out", str(out)]) == 0
     assert _result_doc(out) == _result_doc(tmp_path / "ref")

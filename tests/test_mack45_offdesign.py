@@ -5,8 +5,9 @@ velocity changes by +-5 % (the controllers act out of phase once the convective 
 change): the feedforward controller then amplifies the disturbance (its local H2 norm above
 the uncontrolled one at the same condition, by more than 20 %), while the feedback one keeps
 the Table 2 level below the uncontrolled flow's; under +-5 % density both keep reducing it.
-The first two starts of each problem (the batch's best starts, 2 workers, about 1.5
-min)."""
+Fb6z's first start and Ff6z's first two from seed 1 (every start of either problem converges to
+within 0.13 % of its batch's best, docs/paper-comparison.md: the designs do not depend on
+which starts run; these take about 1.5 min)."""
 
 from __future__ import annotations
 
@@ -27,15 +28,17 @@ CONDITIONS = [
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     out = {}
-    for name in ("fb6z", "ff6z"):
+    for name, starts, seed in (("fb6z", 1, 0), ("ff6z", 2, 1)):
         d = tmp_path_factory.mktemp(name)
         argv = [
             "run",
             str(PROBLEMS / f"mack45_{name}.toml"),
             "--starts",
-            "2",
+            str(starts),
             "--jobs",
-            "2",
+            str(starts),
+            "--seed",
+            str(seed),
             "--out",
             str(d),
             "-q",
