@@ -112,11 +112,7 @@ def check_versions(
     if not resume_anyway:
         raise StaleRecordsError(msg)
     text = msg.split(": " + FLAGS)[0]
-    warn = f"warning: {text}; resuming anyway (--resume-anyway)"
-    if log is None:
-        logger.warning(warn)
-    else:
-        log(warn, logging.WARNING)
+    _warn(f"warning: {text}; resuming anyway (--resume-anyway)", log)
     return True
 
 
@@ -131,9 +127,13 @@ def set_aside(path: Path, reason: str, log: Callable[..., None] | None = None) -
         k += 1
         target = path.with_name(f"{path.name}.corrupt.{k}")
     os.replace(path, target)
-    warn = f"warning: {path} is unreadable ({reason}); moved to {target.name}, recomputing it"
-    if log is None:
-        logger.warning(warn)
-    else:
-        log(warn, logging.WARNING)
+    _warn(f"warning: {path} is unreadable ({reason}); moved to {target.name}, recomputing it", log)
     return target
+
+
+def _warn(text: str, log: Callable[..., None] | None) -> None:
+    """``text`` at WARNING level: through ``log(text, level)``, else this module's logger."""
+    if log is None:
+        logger.warning(text)
+    else:
+        log(text, logging.WARNING)

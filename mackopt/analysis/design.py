@@ -75,7 +75,6 @@ from mackopt.jsonio import as_float
 from mackopt.lti import structural_minimal
 from mackopt.synthesis.multistart import BatchResult, controller_from_record, problem_fingerprint
 from mackopt.synthesis.plant import LFTPlant
-from mackopt.synthesis.regions import PoleRequirement
 from mackopt.synthesis.requirements import SynthesisProblem
 from mackopt.synthesis.verify import Verification, verify
 
@@ -399,22 +398,10 @@ def requirement_values(
             weight=1.0,
             value=as_float(norms.get(r.name)),
             satisfied=sat.get(r.name),
-            region=_region_text(r),
+            region=r.describe(),
         )
         for r in problem.pole_requirements
     ]
-
-
-def _region_text(r: PoleRequirement) -> str:
-    """``Re(s) <= -a, zeta >= z, |s| <= w`` of a pole requirement (rad/s)."""
-    parts = []
-    if r.min_decay > 0:
-        parts.append(f"Re(s) <= -{r.min_decay:g}")
-    if r.min_damping > 0:
-        parts.append(f"damping >= {r.min_damping:g}")
-    if r.max_frequency is not None:
-        parts.append(f"|s| <= {r.max_frequency:g}")
-    return ", ".join(parts)
 
 
 def _frequency_data_full(

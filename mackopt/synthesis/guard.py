@@ -37,6 +37,7 @@ import casadi as ca
 import numpy as np
 
 from mackopt.lti import stable_poles
+from mackopt.synthesis.hinfgrid import on_grid
 
 __all__ = ["StabilityGuard"]
 
@@ -90,17 +91,13 @@ class StabilityGuard(ca.Callback):
             if not lev > 0:
                 continue
             v, w = norm(theta)
-            if v > self.gap_factor * np.sqrt(lev) and not self.on_grid(w):
+            if v > self.gap_factor * np.sqrt(lev) and not (
+                self.grid is not None and on_grid(w, self.grid)
+            ):
                 if np.isfinite(w) and w >= 0:
                     self.gaps.setdefault(i, []).append(float(w))
                 out = True
         return out
-
-    def on_grid(self, w: float) -> bool:
-        """The frequency ``w`` (rad/s) is one of ``grid``'s, to 1e-9 relative."""
-        if self.grid is None or not np.isfinite(w) or np.size(self.grid) == 0:
-            return False
-        return bool(np.min(np.abs(np.asarray(self.grid) - w)) <= 1e-9 * max(abs(w), 1e-12))
 
     def poles(self, theta: np.ndarray) -> np.ndarray | None:
         """The closed-loop poles of ``theta`` when the loop is stable with the margins, else

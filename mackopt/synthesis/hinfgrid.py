@@ -24,6 +24,7 @@ from mackopt.synthesis.weighting import weighted_channel_plant
 
 __all__ = [
     "frequency_grid",
+    "on_grid",
 ]
 
 
@@ -63,6 +64,15 @@ def frequency_grid(problem: SynthesisProblem, n: int | None = None) -> np.ndarra
         parts = [np.geomspace(lo, hi, n - 1)]
     grid = np.concatenate([[0.0], np.unique(np.concatenate(parts))])
     return off_axis_poles(problem, grid)
+
+
+def on_grid(w: float, grid: np.ndarray) -> bool:
+    """The frequency ``w`` (rad/s) is one of ``grid``'s, to 1e-9 relative (False for an
+    empty grid or a non-finite ``w``)."""
+    grid = np.asarray(grid, float)
+    if grid.size == 0 or not np.isfinite(w):
+        return False
+    return bool(np.min(np.abs(grid - w)) <= 1e-9 * max(abs(w), 1e-300))
 
 
 def off_axis_poles(problem: SynthesisProblem, omega: np.ndarray) -> np.ndarray:

@@ -52,6 +52,7 @@ from mackopt.synthesis.hinfgrid import (
     lft_response_sx,
     local_derivatives,
     off_axis_poles,
+    on_grid,
     peak_cluster,
 )
 from mackopt.synthesis.monitor import DivergenceWatch
@@ -1123,8 +1124,7 @@ class SynthesisSolver:
         g = self._guard
         if g is None or not g.gaps:
             return False
-        g.grid = slots
-        return all(g.on_grid(w) for ws in g.gaps.values() for w in ws)
+        return all(on_grid(w, slots) for ws in g.gaps.values() for w in ws)
 
     def _missed_peaks(self, known: np.ndarray) -> list[float]:
         """Grid points (rad/s) at the exact peaks that the guard found above their levels
@@ -1142,11 +1142,7 @@ class SynthesisSolver:
                     break
             for w in picked:
                 pts = [0.0] if w == 0 else [w * (1 - 1e-3), w, w * (1 + 1e-3)]
-                out += [
-                    v
-                    for v in pts
-                    if known.size == 0 or np.min(np.abs(known - v)) > 1e-9 * max(v, 1e-300)
-                ]
+                out += [v for v in pts if not on_grid(v, known)]
         return out
 
     def _reset_tracks(self, x, lam_x, lam_g) -> tuple[np.ndarray, ...]:
@@ -1261,15 +1257,15 @@ class SynthesisSolver:
             for r, _b, _g in self._hinf:
                 if r.role == "objective" and ver.closed_loop_stable:
                     f = ver.peak_frequency[r.name]
-                    on_grid = grid_peak(prob, r, K, np.concatenate([slots, now.get(r.name, [])]))
+                    grid_value = grid_peak(prob, r, K, np.concatenate([slots, now.get(r.name, [])]))
                     if (
                         np.isfinite(f)
                         and f >= 0
-                        and ver.norms[r.name] > on_grid * (1 + opts.hinf_rtol)
+                        and ver.norms[r.name] > grid_value * (1 + opts.hinf_rtol)
                     ):
                         new += peak_cluster(f)
             known = np.concatenate([base, extra])
-            new = [w for w in new if np.min(np.abs(known - w)) > 1e-9 * max(w, 1e-300)]
+            new = [w for w in new if not on_grid(w, known)]
             new = new[: self.nslots - self.n_base - len(extra)]
             converged = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
             if ver.verified and (best is None or ver.objective < best[1].objective):

@@ -121,6 +121,17 @@ class PoleRequirement:
             out.append(("disk", float(self.max_frequency)))
         return out
 
+    def describe(self) -> str:
+        """The region as text: ``Re(s) <= -a, damping >= z, |s| <= w`` (rad/s)."""
+        parts = []
+        if self.min_decay > 0:
+            parts.append(f"Re(s) <= -{self.min_decay:g}")
+        if self.min_damping > 0:
+            parts.append(f"damping >= {self.min_damping:g}")
+        if self.max_frequency is not None:
+            parts.append(f"|s| <= {self.max_frequency:g}")
+        return ", ".join(parts)
+
     def to_dict(self) -> dict:
         return {
             "name": self.name,
