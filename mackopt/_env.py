@@ -1,14 +1,18 @@
 """Temporary environment variables (for libraries that read their settings from the
 environment: MKL PARDISO's out-of-core mode, thread counts of spawned workers), and the
-memory available to a new allocation."""
+memory available to a new allocation, and the local worker pool that ends at once on
+Ctrl-C."""
 
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
+import multiprocessing.context
 import os
 import signal
-from collections.abc import Iterator, Mapping
-from concurrent.futures import Executor
+from collections.abc import Callable, Iterator, Mapping
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
 
 import threadpoolctl
 
@@ -44,20 +48,63 @@ def limit_worker_threads() -> None:
 
 
 def pool_worker_init() -> None:
-    """The initializer of a local process pool: :func:`limit_worker_threads`, and Ctrl-C
-    (SIGINT) ignored in the worker: the parent process handles it and ends the pool
-    (:func:`stop_pool`), so no worker prints a traceback."""
+    """The default initializer of a :class:`WorkerPool`: :func:`limit_worker_threads`, and
+    Ctrl-C (SIGINT) ignored in the worker: the parent process handles it and ends the pool
+    (:meth:`WorkerPool.stop`), so no worker prints a traceback."""
     limit_worker_threads()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def stop_pool(pool: Executor) -> None:
-    """End a process pool at once after Ctrl-C: the pending tasks cancelled, the running
-    workers terminated (their work is lost; what was written before stays)."""
-    procs = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
-    for proc in procs:
-        proc.terminate()
+def _recording_context(base: multiprocessing.context.BaseContext) -> Any:
+    """A copy of the multiprocessing context ``base`` that keeps every process it creates
+    (in the attribute ``created``)."""
+
+    class Recording(type(base)):  # type: ignore[misc, valid-type]
+        def Process(self, *args: Any, **kwargs: Any) -> Any:  # noqa: N802 (context API)
+            proc = super().Process(*args, **kwargs)
+            self.created.append(proc)
+            return proc
+
+    ctx = Recording()
+    ctx.created = []
+    return ctx
+
+
+class WorkerPool(ProcessPoolExecutor):
+    """A local process pool that can be ended at once (:meth:`stop`, after Ctrl-C).
+
+    Parameters
+    ----------
+    max_workers
+        Number of worker processes.
+    mp_context
+        The multiprocessing context (start method) of the workers; the default one if None.
+    initializer, initargs
+        Run in each worker before its first task; the default :func:`pool_worker_init`
+        limits the worker to one BLAS thread and leaves Ctrl-C to the parent.
+    """
+
+    def __init__(
+        self,
+        max_workers: int,
+        mp_context: multiprocessing.context.BaseContext | None = None,
+        initializer: Callable[..., object] | None = pool_worker_init,
+        initargs: tuple = (),
+    ) -> None:
+        base = mp_context or multiprocessing.get_context(multiprocessing.get_start_method())
+        self._recording = _recording_context(base)
+        super().__init__(
+            max_workers, mp_context=self._recording, initializer=initializer, initargs=initargs
+        )
+
+    def stop(self) -> None:
+        """End the pool at once: the pending tasks cancelled, the running workers killed
+        (SIGKILL: their work is lost, what they wrote before stays; a worker that ignores
+        SIGTERM, as every child of a process that ignores it does, ends too)."""
+        self.shutdown(wait=False, cancel_futures=True)
+        for proc in self._recording.created:
+            if proc.is_alive():
+                proc.kill()
 
 
 def available_memory() -> float:

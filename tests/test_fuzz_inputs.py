@@ -578,22 +578,43 @@ def test_every_write_goes_through_the_atomic_helpers():
     assert bad == []
 
 
-def test_stop_pool_ends_the_workers_at_once():
+def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, dead but not yet reaped, counts as ended)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def _worker_pid(_=None) -> int:
+    return os.getpid()
+
+
+@pytest.mark.parametrize("sigterm", ["default", "ignored"])
+def test_worker_pool_stop_ends_the_workers_at_once(sigterm):
     """After Ctrl-C a sweep's process pool is ended at once: pending tasks cancelled, the
-    running ones terminated (the workers ignore SIGINT themselves)."""
+    running workers killed, also where SIGTERM is ignored (inherited from a parent that
+    ignores it, as under some job runners), and without waiting for the running tasks."""
+    import signal
     import time
-    from concurrent.futures import ProcessPoolExecutor
 
-    from mackopt._env import pool_worker_init, stop_pool
+    from mackopt._env import WorkerPool
 
-    pool = ProcessPoolExecutor(max_workers=1, initializer=pool_worker_init)
-    futs = [pool.submit(time.sleep, 30) for _ in range(5)]
-    time.sleep(0.5)
-    procs = list(pool._processes.values())
-    t0 = time.perf_counter()
-    stop_pool(pool)
-    for p in procs:
-        p.join(10)
-        assert not p.is_alive()
+    if not Path("/proc/self/stat").exists():
+        pytest.skip("needs /proc")
+    old = signal.signal(signal.SIGTERM, signal.SIG_IGN if sigterm == "ignored" else signal.SIG_DFL)
+    try:
+        pool = WorkerPool(2)
+        pids = set(pool.map(_worker_pid, range(8)))
+        futs = [pool.submit(time.sleep, 30) for _ in range(5)]
+        time.sleep(0.5)
+        t0 = time.perf_counter()
+        pool.stop()
+        while any(map(_pid_alive, pids)) and time.perf_counter() - t0 < 10:
+            time.sleep(0.05)
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    assert pids and not any(map(_pid_alive, pids))
     assert time.perf_counter() - t0 < 10
-    assert futs[-1].cancelled()  # (one or two were already handed to the worker)
+    assert futs[-1].cancelled()  # (one or two were already handed to a worker)

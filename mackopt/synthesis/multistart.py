@@ -9,7 +9,7 @@ and keeps the best verified controller, like systune's ``RandomStart``:
   from a user-given controller that passes the exact verification never reports a worse
   (or unverified) one: without a better verified solve it reports that controller;
 * ``jobs=1`` runs in this process; ``jobs>1`` (default: all cores) runs a
-  ``ProcessPoolExecutor`` ("forkserver" processes, else "spawn"; one BLAS/OpenMP
+  process pool (``_env.WorkerPool``; "forkserver" processes, else "spawn"; one BLAS/OpenMP
   thread each) whose workers build the solver once and reuse it;
   ``scheduler="tcp://host:8786"`` runs the starts on a Dask distributed cluster (a
   solver cached per worker process, keyed by the problem fingerprint);
@@ -51,7 +51,7 @@ import pickle
 import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,7 +62,7 @@ import control
 import numpy as np
 
 from mackopt._dask import dask_client, task_tag
-from mackopt._env import environ
+from mackopt._env import WorkerPool, environ
 from mackopt._progress import Progress, reporter
 from mackopt.errors import BatchError, StaleRecordsError
 from mackopt.jsonio import write_json_atomic
@@ -549,10 +549,8 @@ def _mp_context() -> multiprocessing.context.BaseContext:
     return multiprocessing.get_context("spawn")
 
 
-def _new_pool(ctx, n: int, payload: bytes, factory: Callable) -> ProcessPoolExecutor:
-    return ProcessPoolExecutor(
-        max_workers=n, mp_context=ctx, initializer=_worker.pool_init, initargs=(payload, factory)
-    )
+def _new_pool(ctx, n: int, payload: bytes, factory: Callable) -> WorkerPool:
+    return WorkerPool(n, mp_context=ctx, initializer=_worker.pool_init, initargs=(payload, factory))
 
 
 def _crash_record(task: _Task, seed: int, exc: BaseException) -> dict:
@@ -625,7 +623,10 @@ def _pool_round(ctx, payload, queue, seed, factory, n, sink) -> list[_Task]:
                 break
         clean = True
     finally:
-        pool.shutdown(wait=clean, cancel_futures=True)
+        if clean:
+            pool.shutdown(wait=True, cancel_futures=True)
+        else:  # Ctrl-C or an error: the running starts are ended, not waited for
+            pool.stop()
     return sorted(suspects)
 
 

@@ -22,7 +22,7 @@ import json
 import logging
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from mackopt._dask import dask_map
-from mackopt._env import pool_worker_init, stop_pool
+from mackopt._env import WorkerPool
 from mackopt._npz import write_npz_atomic
 from mackopt._progress import Progress, reporter
 from mackopt.errors import FlowError
@@ -204,9 +204,7 @@ def run_resolvent_sweep(
         mpath = out / MODEL
         _save(mpath, A, norm)
         try:
-            with ProcessPoolExecutor(
-                max_workers=min(int(jobs), len(todo)), initializer=pool_worker_init
-            ) as pool:
+            with WorkerPool(min(int(jobs), len(todo))) as pool:
                 try:
                     futs = [
                         pool.submit(_worker, str(mpath), w, int(k), tol, ordering) for w in todo
@@ -214,7 +212,7 @@ def run_resolvent_sweep(
                     for f in as_completed(futs):
                         finish(*f.result())
                 except KeyboardInterrupt:
-                    stop_pool(pool)
+                    pool.stop()
                     raise
         finally:
             mpath.unlink(missing_ok=True)

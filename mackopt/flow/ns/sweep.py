@@ -36,7 +36,7 @@ import json
 import logging
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,7 +45,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from mackopt._dask import dask_map
-from mackopt._env import pool_worker_init, stop_pool
+from mackopt._env import WorkerPool
 from mackopt._npz import NpzCheck, write_npz_atomic
 from mackopt._progress import Progress, reporter
 from mackopt.errors import FlowError, StaleRecordsError
@@ -641,9 +641,7 @@ def run_sweep(
                 finish(w, T, Q, time.perf_counter() - t1)
         else:
             model.save(mpath, fields=fields)
-            with ProcessPoolExecutor(
-                max_workers=min(int(jobs), len(todo)), initializer=pool_worker_init
-            ) as pool:
+            with WorkerPool(min(int(jobs), len(todo))) as pool:
                 try:
                     futs = [
                         pool.submit(_worker, str(mpath), float(w), ordering, solver) for w in todo
@@ -651,7 +649,7 @@ def run_sweep(
                     for f in as_completed(futs):
                         finish(*f.result())
                 except KeyboardInterrupt:
-                    stop_pool(pool)
+                    pool.stop()
                     raise
         mpath.unlink(missing_ok=True)
     path = assemble(out)

@@ -22,14 +22,13 @@ import logging
 import multiprocessing as mp
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mackopt._env import THREAD_VARS, environ, pool_worker_init, stop_pool
+from mackopt._env import THREAD_VARS, WorkerPool, environ, pool_worker_init
 from mackopt._plot import finish, panels
 from mackopt._progress import Progress, reporter
 from mackopt.errors import FlowError
@@ -332,7 +331,7 @@ def solver_for(
 
 
 def _worker_init(base_flow: StationBaseFlow | None = None) -> None:
-    pool_worker_init()  # one thread; Ctrl-C left to the parent (stop_pool)
+    pool_worker_init()  # one thread; Ctrl-C left to the parent (WorkerPool.stop)
     if base_flow is not None:  # sent once per worker; the tasks carry its token
         _BASES.clear()
         _BASES[base_flow.token] = base_flow
@@ -594,13 +593,13 @@ def growth_map(
         with environ(dict.fromkeys(THREAD_VARS, "1")):
             methods = mp.get_all_start_methods()
             ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
-            with ProcessPoolExecutor(
+            with WorkerPool(
                 config.workers, mp_context=ctx, initializer=_worker_init, initargs=(base_flow,)
             ) as pool:
                 try:
                     run_all(lambda fn, it: pool.map(fn, it, chunksize=1))
                 except KeyboardInterrupt:
-                    stop_pool(pool)
+                    pool.stop()
                     raise
     t_map = time.perf_counter() - t1
     meta = {
