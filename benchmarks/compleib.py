@@ -51,7 +51,7 @@ from mackopt.errors import MackoptError  # noqa: E402
 from mackopt.jsonio import write_json_atomic  # noqa: E402
 from mackopt.synthesis.multistart import run_batch  # noqa: E402
 from mackopt.synthesis.plant import LFTPlant  # noqa: E402
-from mackopt.synthesis.requirements import Requirement, SynthesisProblem  # noqa: E402
+from mackopt.synthesis.requirements import Requirement, SolverOptions, SynthesisProblem  # noqa: E402
 from mackopt.synthesis.structures import ControllerStructure  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,12 +62,15 @@ DEFAULT_PLANTS = (
 )
 
 
-def _problem(name: str, order: str) -> SynthesisProblem:
+def _problem(name: str, order: str, max_wall_s: float | None = None) -> SynthesisProblem:
     plant = LFTPlant.from_npz(COMPLEIB / f"{name}.npz")
     n = plant.nx if order == "full" else int(order)
     kind = "static" if n == 0 else "full"
     s = ControllerStructure(kind, n, ny=plant.ny, nu=plant.nu, strictly_proper=False)
-    return SynthesisProblem(plant, s, [Requirement("hinf", "P")], name=f"{name}_{order}")
+    opts = SolverOptions(max_wall_s=max_wall_s)
+    return SynthesisProblem(
+        plant, s, [Requirement("hinf", "P")], name=f"{name}_{order}", options=opts
+    )
 
 
 def _references(prov: dict, name: str, order: str) -> dict:
@@ -88,9 +91,15 @@ def _peer(args, name: str, order: str, starts: int) -> dict:
         out = Path(tmp) / "peer.json"
         t0 = time.perf_counter()
         cmd = [args.peer_python, args.peer_script, str(COMPLEIB / f"{name}.npz"), str(n)]
-        run = subprocess.run(
-            cmd + [str(starts), str(out)], capture_output=True, text=True, timeout=args.peer_cap_s
-        )
+        try:
+            run = subprocess.run(
+                cmd + [str(starts), str(out)],
+                capture_output=True,
+                text=True,
+                timeout=args.peer_cap_s,
+            )
+        except subprocess.TimeoutExpired:
+            return {"error": f"over --peer-cap-s {args.peer_cap_s:g} s", "time_s": args.peer_cap_s}
         wall = time.perf_counter() - t0
         if run.returncode != 0 or not out.exists():
             return {"error": (run.stderr or run.stdout)[-300:], "time_s": wall}
@@ -116,6 +125,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--peer-script", default=None, help="the peer's granso_fixed_order.py")
     ap.add_argument("--peer-verify", default=None, help="the peer's verify_peer.py")
     ap.add_argument("--peer-cap-s", type=float, default=1800.0)
+    ap.add_argument(
+        "--max-wall-s",
+        type=float,
+        default=None,
+        help="wall-time limit of one mackopt start (s; its best verified iterate is kept)",
+    )
     args = ap.parse_args(argv)
     if args.peer_python and not (args.peer_script and args.peer_verify):
         ap.error("--peer-python needs --peer-script and --peer-verify")
@@ -132,7 +147,13 @@ def main(argv: list[str] | None = None) -> int:
         "platform": platform.platform(),
         "python": platform.python_version(),
     }
-    doc["settings"] = {"starts": args.starts, "jobs": args.jobs, "seed": args.seed}
+    doc["settings"] = {
+        "starts": args.starts,
+        "jobs": args.jobs,
+        "seed": args.seed,
+        "max_wall_s": args.max_wall_s,
+        "peer_cap_s": args.peer_cap_s if args.peer_python else None,
+    }
     load = os.getloadavg()[0]
     doc["machine"]["load_average_at_start"] = load
     if load > 0.5:
@@ -147,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
             row: dict = {"plant": name, "order": order, **_references(prov, name, order)}
             t0 = time.perf_counter()
             try:
-                prob = _problem(name, order)
+                prob = _problem(name, order, args.max_wall_s)
                 batch = run_batch(prob, args.starts, seed=args.seed, jobs=args.jobs, progress=False)
                 best = batch.best_verified
                 row.update(

@@ -328,3 +328,43 @@ def test_rom_set_with_six_sensors_and_data_with_three(tmp_path):
         r"\['z4', 'z5', 'z6'\] are not among them",
     ):
         load_problem_file(p)
+
+
+def _mutate(doc, rng):
+    """One seeded damage of a result document: an entry deleted, or replaced by a value
+    of another type (string, number, list, None, table), at a random depth."""
+    node, path = doc, []
+    while isinstance(node, (dict, list)) and node and (not path or rng.random() < 0.6):
+        key = rng.choice(list(node)) if isinstance(node, dict) else int(rng.integers(len(node)))
+        parent, node = node, node[key]
+        path.append(key)
+    if not path:
+        return doc
+    pick = int(rng.integers(6))
+    if pick == 0 and isinstance(parent, dict):
+        del parent[path[-1]]
+    else:
+        parent[path[-1]] = ["x", 1.5, [1, "a"], None, {"k": 1}, True][pick]
+    return doc
+
+
+def test_fuzz_result_files_for_compare(frd, tmp_path, capsys):
+    """120 seeded damages of a real result.json: `mackopt compare` either compares (rc 0)
+    or gives one error line naming the file (rc 2); never a traceback."""
+    a = frd["feedback"] / "result.json"
+    base = a.read_text()
+    codes = []
+    for seed in range(120):
+        rng = np.random.default_rng(seed)
+        doc = json.loads(base)
+        for _ in range(int(rng.integers(1, 4))):
+            doc = _mutate(doc, rng)
+        bad = tmp_path / f"bad{seed}.json"
+        bad.write_text(json.dumps(doc))
+        rc = main(["compare", str(a), str(bad), "--out", str(tmp_path / "cmp")])
+        err = capsys.readouterr().err.strip()
+        assert rc in (0, 2), (seed, err)
+        if rc == 2:
+            assert len(err.splitlines()) == 1 and str(bad) in err, (seed, err)
+        codes.append(rc)
+    assert codes.count(2) >= 30 and codes.count(0) >= 10, codes

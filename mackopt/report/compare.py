@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,8 +40,79 @@ def load_result(path: str | Path) -> dict:
             f"{p}: not a result of `mackopt run` (format {RESULT_FORMAT!r} expected; "
             "summary.json and start records are not result files)"
         )
+    _check_result(doc, p)
     doc["_path"] = str(p)
     return doc
+
+
+_NUMBER = (int, float)
+
+
+def _field(doc: dict, key: str, types: tuple, p: Path, required: bool = False) -> Any:
+    """The entry ``key`` (dotted path) of a result, checked to be of ``types`` (None allowed
+    where not required); a missing optional entry (or parent) is None."""
+    cur: Any = doc
+    for part in key.split("."):
+        if not isinstance(cur, dict) or part not in cur:
+            if required:
+                raise ReportError(f"{p}: key {key!r} is missing")
+            return None
+        cur = cur[part]
+    if cur is None and not required:
+        return None
+    if not isinstance(cur, types) or (isinstance(cur, bool) and bool not in types):
+        names = " or ".join(t.__name__ for t in types)
+        raise ReportError(f"{p}: key {key!r} must be {names}, not {type(cur).__name__}")
+    return cur
+
+
+def _strings(doc: dict, key: str, p: Path, required: bool = False) -> list | None:
+    v = _field(doc, key, (list,), p, required)
+    if v is not None and (not all(isinstance(s, str) for s in v) or (required and not v)):
+        raise ReportError(f"{p}: key {key!r} must be a non-empty list of names")
+    return v
+
+
+def _check_result(doc: dict, p: Path) -> None:
+    """Check the entries of a result that the comparison reads (types and lengths), so that
+    a damaged file gives one error naming the key."""
+    for key in ("problem", "setup", "family.time_unit", "structure.kind"):
+        _field(doc, key, (str,), p, required=True)
+    _field(doc, "structure.order", (int,), p, required=True)
+    for names, pos in (("sensors", "positions"), ("set_sensors", "set_positions")):
+        sensors = _strings(doc, f"family.{names}", p, required=names == "sensors")
+        xs = _field(doc, f"family.{pos}", (list,), p)
+        if xs is not None and (
+            not all(isinstance(x, _NUMBER) and not isinstance(x, bool) for x in xs)
+            or len(xs) != len(sensors or [])
+        ):
+            raise ReportError(f"{p}: key 'family.{pos}' must be one number per {names} entry")
+    if "rom" not in doc:
+        raise ReportError(f"{p}: key 'rom' is missing")
+    for key in ("rom", "margins", "rom.h2_ratio", "lqg.rom", "lqg.margins", "lqg.rom.h2_ratio"):
+        _field(doc, key, (dict,), p)
+    evaluations = ("full_model.evaluation", "lqg.full")
+    for key in ("full_model", *evaluations):
+        _field(doc, key, (dict,), p)
+    for ev in evaluations:
+        for key in ("h2_ratio", "table2_used", "table2"):
+            _field(doc, f"{ev}.{key}", (dict,), p)
+        _field(doc, f"{ev}.stable", (bool,), p)
+        _field(doc, f"{ev}.table2.reference", (str,), p)
+    if _field(doc, "lqg", (dict,), p) is not None:
+        _field(doc, "lqg.order", (int,), p, required=True)
+    _field(doc, "robustness", (dict,), p)
+    _field(doc, "robustness.off_design", (dict,), p)
+    conds = _field(doc, "robustness.off_design.conditions", (list,), p)
+    for i, c in enumerate(conds or []):
+        key = f"robustness.off_design.conditions[{i}]"
+        if not isinstance(c, dict) or not isinstance(c.get("name"), str):
+            raise ReportError(f"{p}: key {key!r} must be a table with a 'name'")
+        ctrls = c.get("controllers")
+        if ctrls is not None and (
+            not isinstance(ctrls, dict) or not all(isinstance(e, dict) for e in ctrls.values())
+        ):
+            raise ReportError(f"{p}: key '{key}.controllers' must hold one table per controller")
 
 
 def _family_text(doc: dict) -> str:
