@@ -110,7 +110,15 @@ def _peer(args, name: str, order: str, starts: int) -> dict:
             doc = json.loads(ver.stdout.strip().splitlines()[-1])
         except (ValueError, IndexError):
             return {"error": ver.stderr[-300:], "time_s": wall}
-        return {"exact_hinf": doc.get("exact_hinf"), "stable": doc.get("stable"), "time_s": wall}
+        absc = doc.get("abscissa")
+        return {
+            "exact_hinf": doc.get("exact_hinf"),
+            "stable": None if absc is None else bool(absc < 0),
+            "abscissa": absc,
+            "grid": doc.get("grid"),
+            "feasible_starts": doc.get("feasible_starts"),
+            "time_s": wall,
+        }
 
 
 def main(argv: list[str] | None = None) -> int:

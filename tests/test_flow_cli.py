@@ -247,6 +247,29 @@ def test_flow_pse_writes_resumable_results(tmp_path, capsys):
     assert (out / "pse" / "pse.png").stat().st_size > 1000
     assert main([*args, "--omegas", "0.237"]) == 0
     assert "skipped" in capsys.readouterr().err
+    # records of other software versions are refused (rc 2, one line) unless accepted
+    pse = out / "pse" / "pse.json"
+    good = json.loads(pse.read_text())
+    stale = json.loads(pse.read_text())
+    stale["versions"]["scipy"] = "0.1"
+    pse.write_text(json.dumps(stale))
+    assert main([*args, "--omegas", "0.237"]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "error" in ln]
+    assert len(err) == 1 and "scipy 0.1" in err[0] and "--resume-anyway" in err[0]
+    assert main([*args, "--omegas", "0.237", "--resume-anyway"]) == 0
+    assert "skipped" in capsys.readouterr().err
+    # a damaged entry is computed again (the same numbers); a damaged file is set aside
+    bad = json.loads(json.dumps(good))
+    bad["frequencies"]["0.237"]["growth_rate_p_wall"] = bad["frequencies"]["0.237"]["x"][:-1]
+    pse.write_text(json.dumps(bad))
+    assert main([*args, "--omegas", "0.237"]) == 0
+    assert "frequency 0.237: 'growth_rate_p_wall' has" in capsys.readouterr().err
+    again = json.loads(pse.read_text())["frequencies"]["0.237"]
+    assert again["growth_rate_p_wall"] == good["frequencies"]["0.237"]["growth_rate_p_wall"]
+    pse.write_text('{"x_range": [1000.0, 19')
+    assert main([*args, "--omegas", "0.2"]) == 0
+    assert "pse.json.corrupt" in capsys.readouterr().err
+    assert (out / "pse" / "pse.json.corrupt").exists()
     # --similarity: the similarity layer itself at the mesh's columns, no base flow read
     sim = tmp_path / "s"
     assert (

@@ -618,3 +618,70 @@ def test_worker_pool_stop_ends_the_workers_at_once(sigterm):
     assert pids and not any(map(_pid_alive, pids))
     assert time.perf_counter() - t0 < 10
     assert futs[-1].cancelled()  # (one or two were already handed to a worker)
+
+
+def test_fuzz_start_record_controllers():
+    """Seeded damages of a start record's controller (rows lost or added, strings, nested
+    lists, missing keys, matrices written flat): controller_from_record raises BatchError
+    for every one; it never returns a reshaped (altered) controller."""
+    from mackopt.synthesis.multistart import controller_from_record
+
+    rng = np.random.default_rng(3)
+    base = {
+        "A": rng.normal(size=(2, 2)),
+        "B": rng.normal(size=(2, 3)),
+        "C": rng.normal(size=(1, 2)),
+    }
+    base["D"] = rng.normal(size=(1, 3))
+    K = controller_from_record({"controller": {k: v.tolist() for k, v in base.items()}})
+    assert np.array_equal(K.B, base["B"]) and K.D.shape == (1, 3)
+    static = controller_from_record({"controller": {"A": [], "B": [], "C": [[]], "D": [[1.0]]}})
+    assert static.nstates == 0 and static.D[0, 0] == 1.0
+    kinds = ("drop_row", "add_row", "string", "nest", "missing", "flat")
+    for seed in range(120):
+        r = np.random.default_rng(seed)
+        c = {k: v.tolist() for k, v in base.items()}
+        key, kind = "ABCD"[r.integers(4)], kinds[r.integers(len(kinds))]
+        if kind == "drop_row":
+            c[key] = c[key][:-1]
+        elif kind == "add_row":
+            c[key] = c[key] + [c[key][0]]
+        elif kind == "string":
+            c[key][0][0] = "x"
+        elif kind == "nest":
+            c[key] = [c[key]]
+        elif kind == "missing":
+            del c[key]
+        else:
+            c[key] = np.ravel(c[key]).tolist()
+        with pytest.raises(errors.BatchError, match="start record"):
+            controller_from_record({"controller": c})
+
+
+@pytest.mark.parametrize("kind", ["sweep", "resolvent"])
+def test_parallel_sweeps_refuse_up_front_what_does_not_fit(kind, tmp_path, monkeypatch):
+    """A sweep whose workers' LUs together exceed the allowed memory is refused before any
+    frequency is computed, with the estimate and the number of jobs that fits; that number
+    of jobs runs."""
+    import scipy.sparse as sp
+    from _small_flow import OMEGAS, model, norm
+
+    from mackopt.flow.ns.linsolve import lu_peak_bytes
+    from mackopt.flow.ns.resolvent_sweep import run_resolvent_sweep
+    from mackopt.flow.ns.sweep import run_sweep
+
+    m = model()
+    each = lu_peak_bytes(1j * OMEGAS[0] * sp.identity(m.A.shape[0], dtype=complex) - m.A)
+    monkeypatch.setenv("MACKOPT_LU_MAX_GIB", repr(1.5 * each / 2.0**30))
+    monkeypatch.delenv("MACKOPT_LU_OOC_DIR", raising=False)
+
+    def go(jobs):
+        if kind == "sweep":
+            return run_sweep(m, OMEGAS, tmp_path / kind, jobs=jobs, log=False)
+        return run_resolvent_sweep(m.A, norm(), OMEGAS, tmp_path / kind, jobs=jobs, log=False)
+
+    with pytest.raises(errors.FlowError, match=r"3 worker\(s\) .* use --jobs 1 ") as exc:
+        go(3)
+    assert "MACKOPT_LU_MAX_GIB" in str(exc.value)
+    assert not list((tmp_path / kind / "freq").glob("*.npz"))
+    assert len(go(1)["computed"]) == len(OMEGAS)

@@ -256,14 +256,19 @@ def test_half_written_records_are_named_set_aside_and_recomputed(tmp_path):
     kw = dict(seed=2, jobs=1, out_dir=tmp_path / "b")
     first = run_batch(problem, 4, progress=False, solver_factory=FakeFactory(), **kw)
     p1, p2 = record_path(tmp_path / "b", 1), record_path(tmp_path / "b", 2)
+    p3 = record_path(tmp_path / "b", 3)
     p1.write_text(p1.read_text()[: len(p1.read_text()) // 2])  # truncated
     p2.write_text('{"start": 2, "status": "running"}')  # not a finished record
+    rec3 = json.loads(p3.read_text())
+    rec3["controller"]["B"] = rec3["controller"]["B"][:-1]  # a row lost
+    p3.write_text(json.dumps(rec3))
     lines: list[str] = []
     factory = FakeFactory()
     again = run_batch(problem, 4, progress=lines.append, solver_factory=factory, **kw)
-    assert factory.calls == [1, 2] and solutions(again) == solutions(first)
+    assert factory.calls == [1, 2, 3] and solutions(again) == solutions(first)
     warned = [s for s in lines if s.startswith("warning:")]
-    assert len(warned) == 2 and str(p1) in warned[0] and str(p2) in warned[1]
+    assert len(warned) == 3 and str(p1) in warned[0] and str(p2) in warned[1]
+    assert str(p3) in warned[2] and "controller B has shape" in warned[2]
     assert (p1.parent / "start_0001.json.corrupt").exists()
     # an unreadable batch.json: the records' versions are unknown
     (tmp_path / "b" / "batch.json").write_text('{"format": "mackopt-ba')

@@ -45,6 +45,7 @@ from mackopt.flow.ns.sweep import build_model, run_sweep
 from mackopt.flow.stability.growth import llst_growth_rate
 from mackopt.flow.stability.pse import ns_pse, plot_growth_rates, similarity_pse
 from mackopt.jsonio import write_json_atomic
+from mackopt.records import check_versions, set_aside, software_versions
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -524,9 +525,8 @@ def _flow_pse(args, op, z, omegas, out: Path, log) -> dict:
         "profile": args.profile,
         "base_flow": "base.npz" if op is not None else "similarity",
     }
-    doc = read_json(path) if path.exists() else {}
-    if {k: doc.get(k) for k in key} != key:
-        doc = key | {"frequencies": {}}
+    key["case"] = args.flow_case.name
+    doc = _pse_records(path, key, args, log)
     if op is not None:
         Q = op.full_state(z)
         run = lambda F: ns_pse(op, Q, F, (lo, hi), every=args.pse_every)  # noqa: E731
@@ -572,6 +572,69 @@ def _flow_pse(args, op, z, omegas, out: Path, log) -> dict:
         doc, d / "pse.png", f"{args.profile} base flow" if op is not None else "similarity layer"
     )
     return doc | {"files": [str(path), str(d / "pse.png")]}
+
+
+_PSE_SERIES = ("x", "alpha_r", "alpha_i", "growth_rate_p_wall", "ln_amplitude_p_wall")
+
+
+def _pse_entry_problem(e: Any) -> str | None:
+    """What is wrong with one frequency's entry of pse.json (None: a valid result or a
+    recorded error)."""
+    if not isinstance(e, dict):
+        return "not a table"
+    if "error" in e:
+        return None if isinstance(e["error"], str) else "'error' is not a text"
+    n = None
+    for k in _PSE_SERIES:
+        v = e.get(k)
+        if not isinstance(v, list) or not v:
+            return f"{k!r} missing or empty"
+        try:
+            a = np.array(v, dtype=float)
+        except (TypeError, ValueError):
+            return f"{k!r} is not numbers"
+        if a.ndim != 1 or (n is not None and a.size != n):
+            return f"{k!r} has {a.size} values, 'x' {n}"
+        if k != "ln_amplitude_p_wall" and not np.all(np.isfinite(a)):
+            return f"{k!r} has NaN or infinite values"
+        n = a.size
+    for k in ("max_rate", "x_max_rate", "N_end"):
+        if not isinstance(e.get(k), (int, float)) or isinstance(e.get(k), bool):
+            return f"{k!r} is not a number"
+    sigma = e.get("llst_sigma")
+    if sigma is not None and (not isinstance(sigma, list) or len(sigma) != n):
+        return "'llst_sigma' does not have one value per station"
+    return None
+
+
+def _pse_records(path: Path, key: dict, args: argparse.Namespace, log: Any) -> dict:
+    """The resumable content of DIR/pse/pse.json for the settings ``key``: the earlier
+    frequencies when the file was made with the same settings and software versions
+    (:func:`mackopt.records.check_versions`: other versions are refused unless
+    ``--resume-anyway``; ``--fresh`` starts afresh); an unreadable file is set aside, an
+    entry that is not a valid result dropped (computed again), each with a warning."""
+    versions = software_versions()
+    fresh = key | {"versions": versions, "frequencies": {}}
+    if not path.exists() or args.fresh:
+        return fresh
+    try:
+        doc = read_json(path)
+    except FlowError as exc:
+        set_aside(path, str(exc).split(": ", 1)[-1])
+        return fresh
+    if not isinstance(doc.get("frequencies"), dict):
+        set_aside(path, "no 'frequencies' table")
+        return fresh
+    if {k: doc.get(k) for k in key} != key:
+        log(f"{path}: made with other settings; its frequencies are computed again")
+        return fresh
+    check_versions(path.parent, doc.get("versions"), versions, resume_anyway=args.resume_anyway)
+    for F, e in list(doc["frequencies"].items()):
+        why = _pse_entry_problem(e)
+        if why is not None:
+            logger.warning(f"warning: {path}: frequency {F}: {why}; computing it again")
+            del doc["frequencies"][F]
+    return doc | {"versions": versions}
 
 
 def _plot_pse(

@@ -69,6 +69,7 @@ from mackopt.jsonio import write_json_atomic
 from mackopt.lti import ss_matrices
 from mackopt.records import FLAGS, check_versions, set_aside, software_versions
 from mackopt.synthesis import _worker
+from mackopt.synthesis.memory import check_batch_memory
 from mackopt.synthesis.nlp import SynthesisSolver
 from mackopt.synthesis.requirements import SynthesisProblem
 
@@ -245,15 +246,32 @@ class BatchResult:
 
 
 def controller_from_record(rec: dict) -> control.StateSpace:
-    """The controller of a start record (``controller`` = {"A","B","C","D"} lists)."""
-    c = rec["controller"]
-    D = np.atleast_2d(np.asarray(c["D"], dtype=float))
+    """The controller of a start record (``controller`` = {"A","B","C","D"} lists of rows;
+    ``D`` is ``nu x ny``; NaN entries, written as null, stay NaN). Raises
+    :class:`BatchError` when the entry is missing, not numeric, or its shapes do not fit
+    together."""
+    c = rec.get("controller") if isinstance(rec, dict) else None
+    if not isinstance(c, dict) or not {"A", "B", "C", "D"} <= set(c):
+        raise BatchError("the start record has no controller {A, B, C, D}")
+    try:
+        M = {k: np.array(c[k], dtype=float) for k in "ABCD"}
+    except (TypeError, ValueError) as exc:
+        raise BatchError(f"the start record's controller is not numeric matrices ({exc})") from None
+    D = M["D"]
+    if D.ndim != 2 or D.size == 0:
+        raise BatchError(f"the start record's controller D has shape {D.shape}, not nu x ny")
     nu, ny = D.shape
-    A = np.asarray(c["A"], dtype=float).reshape(-1, len(c["A"]) or 0)
-    n = A.shape[0]
-    B = np.asarray(c["B"], dtype=float).reshape(n, ny)
-    C = np.asarray(c["C"], dtype=float).reshape(nu, n)
-    return control.ss(A, B, C, D)
+    n = M["A"].shape[0] if M["A"].size else 0
+    want = {"A": (n, n), "B": (n, ny), "C": (nu, n), "D": (nu, ny)}
+    for k, shape in want.items():
+        if M[k].size == 0 and 0 in shape:
+            M[k] = M[k].reshape(shape)
+        if M[k].shape != shape:
+            raise BatchError(
+                f"the start record's controller {k} has shape {M[k].shape}, not {shape} "
+                f"(order {n}, {ny} inputs, {nu} outputs)"
+            )
+    return control.ss(M["A"], M["B"], M["C"], M["D"])
 
 
 def _objective(rec: dict) -> float | None:
@@ -405,6 +423,12 @@ class _Store:
                 continue
             if rec["status"] == "error" and retry_errors:
                 continue
+            if rec["status"] == "ok" and "controller" in rec:
+                try:
+                    controller_from_record(rec)
+                except BatchError as exc:
+                    set_aside(path, str(exc), self.log)
+                    continue
             out[k] = rec
         return out
 
@@ -857,6 +881,8 @@ def run_batch(
     else:
         n_workers = _cpu_count() if jobs is None else int(jobs)
         backend = "in-process" if n_workers == 1 else "process-pool"
+    if tasks and backend != "dask" and solver_factory is None:
+        check_batch_memory(problem, min(n_workers, len(tasks)))
     if tasks:
         if backend == "dask":
             _run_dask(encode_problem(problem), pfp, tasks, int(seed), factory, scheduler, sink)

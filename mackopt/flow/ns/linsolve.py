@@ -58,6 +58,8 @@ __all__ = [
     "factor_nnz",
     "pardiso_available",
     "splu_estimate",
+    "lu_peak_bytes",
+    "check_workers_memory",
 ]
 
 ORDERINGS = ("NATURAL", "COLAMD", "MMD_AT_PLUS_A", "MMD_ATA")
@@ -217,38 +219,9 @@ class PardisoLU:
         out_of_core: str | os.PathLike | None = None,
         matching: bool | None = None,
     ) -> None:
-        f = _mkl()
-        if f is None:
-            raise FlowError(
-                "PARDISO is not available (pip install 'mackopt[pardiso]', the mkl wheel)"
-            )
-        A = sp.csr_matrix(A)
-        if A.shape[0] != A.shape[1]:
-            raise FlowError(f"LU needs a square matrix, got {A.shape}")
-        A.sum_duplicates()
-        A.sort_indices()
-        self.complex = np.iscomplexobj(A.data)
-        self.single = bool(single)
-        self.dtype = (np.complex64, np.float32) if self.single else (np.complex128, np.float64)
-        self.dtype = self.dtype[0] if self.complex else self.dtype[1]
-        self._A = A  # double-precision residuals of the refinement
+        self._setup(A, single)
         self.rtol, self.max_refine = float(rtol), int(max_refine)
         self.last_steps, self.last_residual = 0, 0.0
-        self.shape = A.shape
-        n = A.shape[0]
-        if A.nnz >= 2**31 - 1:
-            raise FlowError("matrix too large for 32-bit PARDISO indices")
-        if np.any(np.diff(A.indptr) == 0):
-            raise RuntimeError("Factor is exactly singular (empty row)")
-        self._data = np.ascontiguousarray(A.data, dtype=self.dtype)
-        self._ia = (A.indptr + 1).astype(np.int32)
-        self._ja = (A.indices + 1).astype(np.int32)
-        self._n = n
-        self._f = f
-        self.mtype = 13 if self.complex else 11
-        self._alive = False
-        self._ooc_dir: str | None = None
-        self._ooc_env: dict[str, str] = {}
         self.fallback: str | None = None
         try:
             if out_of_core is not None:
@@ -266,9 +239,70 @@ class PardisoLU:
         self.L = _Count(self.nnz)
         self.U = _Count(0)
 
+    def _setup(self, A, single: bool) -> None:
+        """The matrix in PARDISO's one-based CSR form, the precision, no factor yet."""
+        f = _mkl()
+        if f is None:
+            raise FlowError(
+                "PARDISO is not available (pip install 'mackopt[pardiso]', the mkl wheel)"
+            )
+        A = sp.csr_matrix(A)
+        if A.shape[0] != A.shape[1]:
+            raise FlowError(f"LU needs a square matrix, got {A.shape}")
+        A.sum_duplicates()
+        A.sort_indices()
+        self.complex = np.iscomplexobj(A.data)
+        self.single = bool(single)
+        self.dtype = (np.complex64, np.float32) if self.single else (np.complex128, np.float64)
+        self.dtype = self.dtype[0] if self.complex else self.dtype[1]
+        self._A = A  # double-precision residuals of the refinement
+        self.shape = A.shape
+        n = A.shape[0]
+        if A.nnz >= 2**31 - 1:
+            raise FlowError("matrix too large for 32-bit PARDISO indices")
+        if np.any(np.diff(A.indptr) == 0):
+            raise RuntimeError("Factor is exactly singular (empty row)")
+        self._data = np.ascontiguousarray(A.data, dtype=self.dtype)
+        self._ia = (A.indptr + 1).astype(np.int32)
+        self._ja = (A.indices + 1).astype(np.int32)
+        self._n = n
+        self._f = f
+        self.mtype = 13 if self.complex else 11
+        self._alive = False
+        self._ooc_dir: str | None = None
+        self._ooc_env: dict[str, str] = {}
+
+    @classmethod
+    def analyse(cls, A) -> float:
+        """Peak bytes of the in-core double-precision factorization of A, from PARDISO's
+        symbolic phase alone (no numerical factorization; its memory is released)."""
+        lu = cls.__new__(cls)
+        lu._setup(A, single=False)
+        try:
+            lu._symbolic(matching=False)
+        finally:
+            lu.free()
+        return lu.peak_bytes
+
     def _factor(self, max_gib: float | None, matching: bool) -> None:
         """Symbolic phase, memory check (in core, else out of core when a folder is set),
         numerical factorization."""
+        self._symbolic(matching)
+        z = np.zeros(0, self.dtype)
+        what = f"PARDISO LU of n = {self._n} ({'complex' if self.complex else 'real'})"
+        try:
+            _check(self.peak_bytes, what, max_gib, _remedy(self.single))
+            self.iparm[59] = 0  # fits: in core
+        except _TooBig:
+            if self._ooc_dir is None:
+                raise
+            self._ooc_check(what, max_gib)
+            self.iparm[59] = 2  # out of core
+        self._call(22, z, z, 1)
+        self.out_of_core = bool(self.iparm[59] == 2)
+
+    def _symbolic(self, matching: bool) -> None:
+        """PARDISO's settings and symbolic phase; ``peak_bytes`` from its memory report."""
         self.pt = np.zeros(64, dtype=np.int64)
         self.iparm = np.zeros(64, dtype=np.int32)
         self.iparm[0] = 1  # own settings; MKL's unsymmetric defaults except iparm(13):
@@ -288,17 +322,6 @@ class PardisoLU:
         self._alive = True
         kb = self.iparm[14:17].astype(np.int64)
         self.peak_bytes = float(max(kb[0], kb[1] + kb[2])) * 1024.0
-        what = f"PARDISO LU of n = {self._n} ({'complex' if self.complex else 'real'})"
-        try:
-            _check(self.peak_bytes, what, max_gib, _remedy(self.single))
-            self.iparm[59] = 0  # fits: in core
-        except _TooBig:
-            if self._ooc_dir is None:
-                raise
-            self._ooc_check(what, max_gib)
-            self.iparm[59] = 2  # out of core
-        self._call(22, z, z, 1)
-        self.out_of_core = bool(self.iparm[59] == 2)
 
     def _probe(self) -> bool:
         """One solve of a random right-hand side with refinement: True when it reaches
@@ -497,6 +520,44 @@ def _remedy(single: bool) -> str:
     more = "a coarser mesh, a machine with more memory or an out-of-core factor (out_of_core="
     more += "DIR or MACKOPT_LU_OOC_DIR, PARDISO)"
     return f"use {more}" if single else f"use precision='single' (half the memory), {more}"
+
+
+def lu_peak_bytes(A, solver: str | None = None) -> float:
+    """Predicted peak memory (bytes) of :func:`lu_factor` of A in double precision, in
+    core, with ``solver`` (None: ``MACKOPT_LU`` or ``"auto"``): PARDISO's own report of its
+    symbolic phase (run on A; no numerical factorization), SuperLU's band estimate
+    (:func:`splu_estimate`)."""
+    solver = solver or os.environ.get("MACKOPT_LU") or "auto"
+    if solver == "auto":
+        solver = "pardiso" if pardiso_available() else "splu"
+    if solver == "pardiso":
+        return PardisoLU.analyse(A)
+    return splu_estimate(A)[1]
+
+
+def check_workers_memory(
+    A, jobs: int, what: str, solver: str | None = None, max_gib: float | None = None
+) -> int:
+    """Refuse up front a run of ``jobs`` processes that each hold one LU of A (or of a
+    matrix of A's pattern and type) when their memory together exceeds ``max_gib`` /
+    ``MACKOPT_LU_MAX_GIB`` / the available memory: a :class:`FlowError` naming ``what``,
+    the estimate and the options (fewer jobs: the number that fits; a Dask cluster; the
+    out-of-core factor). Nothing is checked when ``MACKOPT_LU_OOC_DIR`` is set (the factors
+    that do not fit go to disk). Returns the number of such processes that fit."""
+    if os.environ.get("MACKOPT_LU_OOC_DIR"):
+        return int(jobs)
+    each = lu_peak_bytes(A, solver)
+    allowed, source = _allowed(max_gib)
+    fits = int(allowed // each) if each > 0 else int(jobs)
+    if jobs * each > allowed:
+        fewer = f"--jobs {fits} (jobs = {fits} in Python)" if fits >= 1 else "a coarser mesh"
+        raise FlowError(
+            f"{what}: {jobs} worker(s) holding one LU of n = {A.shape[0]} each need about "
+            f"{jobs * each / _GIB:.2f} GiB ({each / _GIB:.2f} GiB each), more than {source}; "
+            f"use {fewer}, a Dask cluster (--scheduler), or the out-of-core PARDISO factor "
+            "(MACKOPT_LU_OOC_DIR)"
+        )
+    return fits
 
 
 def lu_factor(

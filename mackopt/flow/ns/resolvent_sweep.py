@@ -34,6 +34,7 @@ from mackopt._env import WorkerPool
 from mackopt._npz import write_npz_atomic
 from mackopt._progress import Progress, reporter
 from mackopt.errors import FlowError
+from mackopt.flow.ns.linsolve import check_workers_memory
 from mackopt.flow.ns.resolvent import ChuNorm, resolvent_gain
 from mackopt.flow.ns.sweep import (
     FREQ_DIR,
@@ -201,10 +202,13 @@ def run_resolvent_sweep(
         for w in todo:
             finish(*_gain(A, norm, w, int(k), tol, ordering))
     elif todo:
+        n_workers = min(int(jobs), len(todo))
+        eye = sp.identity(A.shape[0], format="csr", dtype=complex)
+        check_workers_memory(1j * todo[0] * eye - A, n_workers, "resolvent sweep")
         mpath = out / MODEL
         _save(mpath, A, norm)
         try:
-            with WorkerPool(min(int(jobs), len(todo))) as pool:
+            with WorkerPool(n_workers) as pool:
                 try:
                     futs = [
                         pool.submit(_worker, str(mpath), w, int(k), tol, ordering) for w in todo

@@ -57,6 +57,7 @@ from mackopt.flow.ns.forcing import (
     forcing_vector,
     wall_pressure_sensors,
 )
+from mackopt.flow.ns.linsolve import check_workers_memory
 from mackopt.flow.ns.resolvent import conservative_to_primitive
 from mackopt.flow.ns.responses import frequency_response
 from mackopt.jsonio import write_json_atomic
@@ -640,8 +641,11 @@ def run_sweep(
                 T, Q = _solve(model.A, model.B, model.C, F, float(w), ordering, solver)
                 finish(w, T, Q, time.perf_counter() - t1)
         else:
+            n_workers = min(int(jobs), len(todo))
+            eye = sp.identity(model.A.shape[0], format="csr", dtype=complex)
+            check_workers_memory(1j * todo[0] * eye - model.A, n_workers, "sweep", solver)
             model.save(mpath, fields=fields)
-            with WorkerPool(min(int(jobs), len(todo))) as pool:
+            with WorkerPool(n_workers) as pool:
                 try:
                     futs = [
                         pool.submit(_worker, str(mpath), float(w), ordering, solver) for w in todo

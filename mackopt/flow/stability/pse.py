@@ -604,6 +604,7 @@ def plot_growth_rates(
     ax.set_xlabel("x [delta0*]")
     ax.set_ylabel("d/dx ln|p_w| [1/delta0*]")
     ax.set_title(title)
-    ax.legend(fontsize=8)
+    if series:
+        ax.legend(fontsize=8)
     save(fig, path, dpi=110)
     return fig
