@@ -613,3 +613,26 @@ def test_a_verified_initial_controller_is_kept_when_no_solve_beats_it(monkeypatc
     batch = run_batch(solver.problem, 2, jobs=1, progress=lines.append, initial=[theta0])
     assert [r["ipopt_status"] == nlp.INITIAL_KEPT for r in batch.records] == [True, False]
     assert "verified (the given initial controller" in next(x for x in lines if "start 0" in x)
+
+
+def test_hermitian_entries_are_the_characteristic_polynomials_coefficients():
+    """e_1..e_m of the grid constraints (power sums from the powers up to ceil(m/2), the
+    Hermitian products computed on one triangle) against numpy's characteristic polynomial
+    of the eigenvalues, and the Hermitian product against numpy's, for m = 1..9."""
+    import casadi as ca
+
+    from mackopt.synthesis.cplx import CMat
+    from mackopt.synthesis.hinfgrid import hermitian_entries
+
+    rng = np.random.default_rng(7)
+    for m in range(1, 10):
+        G = rng.normal(size=(m, m + 2)) + 1j * rng.normal(size=(m, m + 2))
+        Gc = CMat(ca.SX(G.real), ca.SX(G.imag))
+        GG = Gc.hermitian_product(Gc.H())
+        np.testing.assert_allclose(
+            np.array(ca.DM(GG.re)) + 1j * np.array(ca.DM(GG.im)), G @ G.conj().T, atol=1e-12
+        )
+        H = np.eye(m) - G @ G.conj().T / np.linalg.norm(G, 2) ** 2 / 2
+        e = np.array([float(v) for v in hermitian_entries(CMat(ca.SX(H.real), ca.SX(H.imag)), m)])
+        ref = np.poly(np.linalg.eigvalsh(H))[1:] * (-1.0) ** np.arange(1, m + 1)
+        np.testing.assert_allclose(e, ref, rtol=1e-11, atol=1e-13)

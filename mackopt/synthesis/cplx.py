@@ -31,6 +31,26 @@ class CMat:
         a, b, c, d = self.re, self.im, other.re, other.im
         return CMat(ca.mtimes(a, c) - ca.mtimes(b, d), ca.mtimes(a, d) + ca.mtimes(b, c))
 
+    def hermitian_product(self, other: CMat) -> CMat:
+        """``self @ other`` for a product known to be Hermitian (``G @ G.H()``, or two
+        commuting Hermitian matrices such as powers of one): the upper triangle computed,
+        the lower one its conjugate mirror (half the operations of ``@``)."""
+        n = self.shape[0]
+        a, b, c, d = self.re, self.im, other.re, other.im
+        re = [[None] * n for _ in range(n)]
+        im = [[None] * n for _ in range(n)]
+        for i in range(n):
+            for j in range(i, n):
+                re[i][j] = ca.dot(a[i, :].T, c[:, j]) - ca.dot(b[i, :].T, d[:, j])
+                im[i][j] = ca.dot(a[i, :].T, d[:, j]) + ca.dot(b[i, :].T, c[:, j])
+                if j > i:
+                    re[j][i], im[j][i] = re[i][j], -im[i][j]
+            im[i][i] = ca.SX(0)
+        return CMat(
+            ca.vertcat(*[ca.horzcat(*row) for row in re]),
+            ca.vertcat(*[ca.horzcat(*row) for row in im]),
+        )
+
     def scale(self, s) -> CMat:
         return CMat(self.re * s, self.im * s)
 

@@ -147,7 +147,7 @@ class HinfBlock:
 
     def hermitian_from(self, d: ca.SX, Kjw: CMat) -> CMat:
         G = lft_response_sx(*self.slot_mats(d), Kjw)
-        return G @ G.H() if self.mz <= self.mw else G.H() @ G
+        return G.hermitian_product(G.H()) if self.mz <= self.mw else G.H().hermitian_product(G)
 
 
 def _level(x: ca.MX, p: ca.MX, lev_x, lev_p, bound, rtol: float) -> tuple[ca.MX, ca.MX]:
@@ -470,12 +470,16 @@ def hermitian_entries(M: CMat, m: int) -> list:
     """Elementary symmetric functions e_1..e_m of the eigenvalues of Hermitian M."""
     if m == 1:
         return [M.re[0, 0]]
-    p = []
-    Pk = M
-    for i in range(m):
-        p.append(Pk.trace_re())
-        if i + 1 < m:
-            Pk = Pk @ M
+    # power sums p_i = tr(M^i): the powers up to h = ceil(m / 2), then for i > h
+    # tr(M^h M^(i-h)), an O(m^2) sum each (h - 1 matrix products instead of m - 1)
+    h = (m + 1) // 2
+    powers = [M]
+    for _ in range(h - 1):
+        powers.append(powers[-1].hermitian_product(M))
+    p = [P.trace_re() for P in powers]
+    for i in range(h + 1, m + 1):  # Re tr(A B) = sum(A.re B.re + A.im B.im), B Hermitian
+        A, B = powers[h - 1], powers[i - h - 1]
+        p.append(ca.sum1(ca.sum2(A.re * B.re + A.im * B.im)))
     e = [ca.SX(1.0)]
     for k in range(1, m + 1):
         s = ca.SX(0)
