@@ -266,6 +266,10 @@ def test_flow_pse_writes_resumable_results(tmp_path, capsys):
     assert "frequency 0.237: 'growth_rate_p_wall' has" in capsys.readouterr().err
     again = json.loads(pse.read_text())["frequencies"]["0.237"]
     assert again["growth_rate_p_wall"] == good["frequencies"]["0.237"]["growth_rate_p_wall"]
+    # results of other settings are never overwritten
+    assert main([*args[:-2], "1000", "1800", "--omegas", "0.237"]) == 2
+    err = capsys.readouterr().err
+    assert "other settings (x_range [1000.0, 1900.0]; this run: x_range [1000.0, 1800.0])" in err
     pse.write_text('{"x_range": [1000.0, 19')
     assert main([*args, "--omegas", "0.2"]) == 0
     assert "pse.json.corrupt" in capsys.readouterr().err

@@ -526,7 +526,7 @@ def _flow_pse(args, op, z, omegas, out: Path, log) -> dict:
         "base_flow": "base.npz" if op is not None else "similarity",
     }
     key["case"] = args.flow_case.name
-    doc = _pse_records(path, key, args, log)
+    doc = _pse_records(path, key, args)
     if op is not None:
         Q = op.full_state(z)
         run = lambda F: ns_pse(op, Q, F, (lo, hi), every=args.pse_every)  # noqa: E731
@@ -607,12 +607,13 @@ def _pse_entry_problem(e: Any) -> str | None:
     return None
 
 
-def _pse_records(path: Path, key: dict, args: argparse.Namespace, log: Any) -> dict:
+def _pse_records(path: Path, key: dict, args: argparse.Namespace) -> dict:
     """The resumable content of DIR/pse/pse.json for the settings ``key``: the earlier
     frequencies when the file was made with the same settings and software versions
     (:func:`mackopt.records.check_versions`: other versions are refused unless
-    ``--resume-anyway``; ``--fresh`` starts afresh); an unreadable file is set aside, an
-    entry that is not a valid result dropped (computed again), each with a warning."""
+    ``--resume-anyway``; ``--fresh`` starts afresh); results of other settings are
+    refused (FlowError: nothing is overwritten), an unreadable file is set aside, an entry
+    that is not a valid result dropped (computed again), each with a warning."""
     versions = software_versions()
     fresh = key | {"versions": versions, "frequencies": {}}
     if not path.exists() or args.fresh:
@@ -625,9 +626,14 @@ def _pse_records(path: Path, key: dict, args: argparse.Namespace, log: Any) -> d
     if not isinstance(doc.get("frequencies"), dict):
         set_aside(path, "no 'frequencies' table")
         return fresh
-    if {k: doc.get(k) for k in key} != key:
-        log(f"{path}: made with other settings; its frequencies are computed again")
-        return fresh
+    changed = [k for k in key if doc.get(k) != key[k]]
+    if changed:
+        there = ", ".join(f"{k} {doc.get(k)!r}" for k in changed)
+        here = ", ".join(f"{k} {key[k]!r}" for k in changed)
+        raise FlowError(
+            f"{path} holds PSE results of other settings ({there}; this run: {here}): "
+            "choose another --out, or --fresh to replace them"
+        )
     check_versions(path.parent, doc.get("versions"), versions, resume_anyway=args.resume_anyway)
     for F, e in list(doc["frequencies"].items()):
         why = _pse_entry_problem(e)
