@@ -372,3 +372,48 @@ def test_resuming_commands_take_fresh_and_resume_anyway(argv, capsys):
     with pytest.raises(SystemExit) as exc:
         parser.parse_args([*argv, "--fresh", "--resume-anyway"])
     assert exc.value.code == 2 and "not allowed with" in capsys.readouterr().err
+
+
+def test_interrupted_batch_ends_its_worker_pool_at_once(tmp_path):
+    """Ctrl-C (SIGINT to the driver) once the first starts of a process-pool batch are
+    written: run_batch raises KeyboardInterrupt at once, without waiting for the starts in
+    flight (3 s each), and its worker processes are gone within 1 s."""
+    import multiprocessing
+
+    problem = make_problem()
+    before = {p.pid for p in multiprocessing.active_children()}
+    starts = tmp_path / "b" / "starts"
+    sent: list[float] = []
+
+    def interrupt() -> None:
+        deadline = time.perf_counter() + 120
+        while not list(starts.glob("start_*.json")) and time.perf_counter() < deadline:
+            time.sleep(0.02)
+        sent.append(time.perf_counter())
+        os.kill(os.getpid(), signal.SIGINT)
+
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    thread = threading.Thread(target=interrupt, daemon=True)
+    try:
+        thread.start()
+        with pytest.raises(KeyboardInterrupt):
+            run_batch(
+                problem,
+                8,
+                seed=0,
+                jobs=2,
+                out_dir=tmp_path / "b",
+                progress=False,
+                solver_factory=FakeFactory(delay=3.0),
+            )
+        stopped = time.perf_counter()
+    finally:
+        thread.join(130)
+        signal.signal(signal.SIGINT, old)
+    assert sent and stopped - sent[0] < 1.5
+    deadline = time.perf_counter() + 1.0  # the starts in flight would need up to 3 s
+    left = {0}
+    while left and time.perf_counter() < deadline:
+        left = {p.pid for p in multiprocessing.active_children()} - before
+        time.sleep(0.05)
+    assert not left
