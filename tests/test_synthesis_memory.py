@@ -47,7 +47,7 @@ def test_channel_states_are_the_eliminated_formulations_reduction():
 
 _MEASURE = textwrap.dedent(
     """
-    import json, resource, sys
+    import json, sys
     import numpy as np
     from mackopt.synthesis.memory import estimate_bytes
     from mackopt.synthesis.nlp import SynthesisSolver
@@ -65,19 +65,30 @@ _MEASURE = textwrap.dedent(
     reqs = [Requirement("h2", "P"), Requirement("hinf", "P", role="constraint", bound=100.0)]
     st = ControllerStructure("full", order=2, ny=1, nu=1, strictly_proper=True)
     prob = SynthesisProblem(plant, st, reqs, options=SolverOptions(max_iter=3))
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0
+    def status(key):  # kB fields of /proc/self/status
+        for line in open("/proc/self/status"):
+            if line.startswith(key + ":"):
+                return float(line.split()[1]) * 1024.0
+
+    with open("/proc/self/clear_refs", "w") as fh:
+        fh.write("5")  # resets the peak (VmHWM) to the current resident memory
+    before = status("VmRSS")
     solver = SynthesisSolver(prob)
     solver.solve(solver.initial_point(0, 0))
-    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0
+    after = status("VmHWM")
     print(json.dumps({"estimate": estimate_bytes(prob), "measured": after - before}))
     """
 )
 
 
+@pytest.mark.skipif(
+    not Path("/proc/self/clear_refs").exists(), reason="needs Linux's resettable peak memory"
+)
 def test_estimate_bounds_the_measured_memory_of_a_solver():
     """A 300-state plant with an h2 objective and an hinf constraint on one channel: the
-    estimate lies between 0.8 and 3 times the growth of the resident memory over the build
-    and three IPOPT iterations (measured 185 MB for 320 states, estimate 267 MB)."""
+    estimate lies between 0.8 and 3 times the peak growth of the resident memory over the
+    build and three IPOPT iterations (the peak reset after the imports; measured 185 MB for
+    320 states, estimate 267 MB)."""
     run = subprocess.run(
         [sys.executable, "-c", _MEASURE, "300"],
         capture_output=True,

@@ -68,16 +68,19 @@ def _field(doc: dict, key: str, types: tuple, p: Path, required: bool = False) -
 
 def _strings(doc: dict, key: str, p: Path, required: bool = False) -> list | None:
     v = _field(doc, key, (list,), p, required)
-    if v is not None and (not all(isinstance(s, str) for s in v) or (required and not v)):
-        raise ReportError(f"{p}: key {key!r} must be a non-empty list of names")
+    if v is not None and not all(isinstance(s, str) for s in v):
+        raise ReportError(f"{p}: key {key!r} must be a list of names")
     return v
 
 
 def _check_result(doc: dict, p: Path) -> None:
     """Check the entries of a result that the comparison reads (types and lengths), so that
     a damaged file gives one error naming the key."""
-    for key in ("problem", "setup", "family.time_unit", "structure.kind"):
+    for key in ("problem", "setup", "structure.kind"):
         _field(doc, key, (str,), p, required=True)
+    if isinstance(doc.get("family"), dict) and "time_unit" not in doc["family"]:
+        raise ReportError(f"{p}: key 'family.time_unit' is missing")
+    _field(doc, "family.time_unit", (str,), p)  # None: the plant states no time unit
     _field(doc, "structure.order", (int,), p, required=True)
     for names, pos in (("sensors", "positions"), ("set_sensors", "set_positions")):
         sensors = _strings(doc, f"family.{names}", p, required=names == "sensors")
