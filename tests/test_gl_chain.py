@@ -161,22 +161,28 @@ def test_lqg_matches_the_full_order_h2_optimum(chain, setup):
 
 def test_frequency_data_h2_matches_lyapunov(chain):
     """Local H2 by trapezoid quadrature on 0 <= omega <= 8 (4001 points) = the Lyapunov
-    value on the state space, open and closed loop (measured 1e-6 relative); the grid peak
-    of |S| approaches ||S||inf from below."""
+    value on the state space, open and closed loop (measured 3e-11 and 3e-10 relative with
+    the Schur-form response; asserted 1e-6); the grid peak of |S| approaches ||S||inf from
+    below."""
     c = chain["feedback"]
     gl, K, ev = c["gl"], c["K"], c["ev"]
     om = np.linspace(0.0, 8.0, 4001)
     Tzw, Tzu, Tyw, Tyu = split_response(gl.frequency_response(om, "schur"))
     fr = evaluate_frequency_response(om, Tzw, Tzu, Tyw, Tyu, K, "feedback")
     assert fr.T_closed.shape == (om.size, 1, 1)
-    assert fr.h2_open[0] == pytest.approx(ev.h2_open["z1"], rel=1e-4)
-    assert fr.h2_closed[0] == pytest.approx(ev.h2_closed["z1"], rel=1e-4)
+    print(
+        f"quadrature vs Lyapunov: open {fr.h2_open[0] / ev.h2_open['z1'] - 1:+.2e}, closed "
+        f"{fr.h2_closed[0] / ev.h2_closed['z1'] - 1:+.2e}; grid peak of |S| "
+        f"{fr.peak_S / ev.hinf_S - 1:+.2e} of the exact norm"
+    )
+    assert fr.h2_open[0] == pytest.approx(ev.h2_open["z1"], rel=1e-6)
+    assert fr.h2_closed[0] == pytest.approx(ev.h2_closed["z1"], rel=1e-6)
     assert ev.hinf_S * (1 - 1e-3) <= fr.peak_S <= ev.hinf_S * (1 + 1e-6)
     # feedforward: S = I, KS = K, and the same agreement
     f = chain["feedforward"]
     Tzw, Tzu, Tyw, _ = split_response(f["gl"].frequency_response(om, "schur"))
     ff = evaluate_frequency_response(om, Tzw, Tzu, Tyw, None, f["K"], "feedforward")
-    assert ff.h2_closed[0] == pytest.approx(f["ev"].h2_closed["z1"], rel=1e-4)
+    assert ff.h2_closed[0] == pytest.approx(f["ev"].h2_closed["z1"], rel=1e-6)
     assert np.allclose(ff.S, 1.0) and ff.peak_KS <= f["ev"].hinf_KS * (1 + 1e-6)
     # the quadrature itself: 1/(s + 1) has ||.||_2^2 = 1/2
     w = np.linspace(0.0, 2000.0, 200001)
