@@ -62,12 +62,14 @@ DEFAULT_PLANTS = (
 )
 
 
-def _problem(name: str, order: str, max_wall_s: float | None = None) -> SynthesisProblem:
+def _problem(
+    name: str, order: str, max_wall_s: float | None = None, start_gain_decades: float = 0.0
+) -> SynthesisProblem:
     plant = LFTPlant.from_npz(COMPLEIB / f"{name}.npz")
     n = plant.nx if order == "full" else int(order)
     kind = "static" if n == 0 else "full"
     s = ControllerStructure(kind, n, ny=plant.ny, nu=plant.nu, strictly_proper=False)
-    opts = SolverOptions(max_wall_s=max_wall_s)
+    opts = SolverOptions(max_wall_s=max_wall_s, start_gain_decades=start_gain_decades)
     return SynthesisProblem(
         plant, s, [Requirement("hinf", "P")], name=f"{name}_{order}", options=opts
     )
@@ -139,6 +141,12 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="wall-time limit of one mackopt start (s; its best verified iterate is kept)",
     )
+    ap.add_argument(
+        "--start-gain-decades",
+        type=float,
+        default=0.0,
+        help="spread of the random starts' gain scale (SolverOptions.start_gain_decades)",
+    )
     args = ap.parse_args(argv)
     if args.peer_python and not (args.peer_script and args.peer_verify):
         ap.error("--peer-python needs --peer-script and --peer-verify")
@@ -160,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
         "jobs": args.jobs,
         "seed": args.seed,
         "max_wall_s": args.max_wall_s,
+        "start_gain_decades": args.start_gain_decades,
         "peer_cap_s": args.peer_cap_s if args.peer_python else None,
     }
     load = os.getloadavg()[0]
@@ -176,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
             row: dict = {"plant": name, "order": order, **_references(prov, name, order)}
             t0 = time.perf_counter()
             try:
-                prob = _problem(name, order, args.max_wall_s)
+                prob = _problem(name, order, args.max_wall_s, args.start_gain_decades)
                 batch = run_batch(prob, args.starts, seed=args.seed, jobs=args.jobs, progress=False)
                 best = batch.best_verified
                 row.update(

@@ -668,11 +668,17 @@ class SynthesisSolver:
 
     def initial_point(self, k: int, seed: int = 0) -> np.ndarray:
         """Start ``k`` of a seeded batch: a random stable controller that stabilizes the
-        loop (and is stable if required). Deterministic in (k, seed)."""
+        loop (and is stable if required), of the gain scale of
+        ``SolverOptions.start_gain_decades``. Deterministic in (k, seed)."""
         rng = np.random.default_rng([seed, k])
         band = self.plant_band()
         gain = self._gain_scale()
         s = self.structure
+        decades = self.problem.options.start_gain_decades
+        if decades > 0:  # a gain scale of its own stream: the default starts are unchanged
+            up = 10.0 ** np.random.default_rng([seed, k, 1]).uniform(0.0, decades)
+            theta = s.random_params(rng, band, gain * up)
+            return theta if self._acceptable(theta) else self.stabilize(theta, rng, k)
         first = None
         for _ in range(60):
             theta = s.random_params(rng, band, gain)

@@ -156,9 +156,14 @@ class SolverOptions:
     wall time limit of one IPOPT solve (s). ``max_wall_s``: wall time limit of one start,
     all its solves together (s; None: none): the solve under way stops at the limit and the
     start ends with its best verified iterate, with a note (results then depend on the
-    machine's speed). ``restarts``: re-solves from the start's initial
-    controller when IPOPT stops without converging (``max_iter`` per cold solve, half of it
-    per warm re-solve), with the local peaks of the stalled iterate added to the grid.
+    machine's speed). ``start_gain_decades``: the random starts' gain scale drawn
+    log-uniformly over that many decades above the small-gain scale ``0.3 / max |P22|``
+    (0, the default: that scale, shrunk until the loop is stable); a start drawn above it
+    that does not stabilize the loop goes through the stabilization phase from where it
+    was drawn, so that high-gain controllers are reached. ``restarts``: re-solves from the
+    start's initial controller when IPOPT stops without converging (``max_iter`` per cold
+    solve, half of it per warm re-solve), with the local peaks of the stalled iterate added
+    to the grid.
     ``controller_max_frequency``: bound (rad/s) on the controller's pole magnitudes (like
     systune's MaxFrequency); None (default) or 0: no bound. ``max_frequency_form``: how it
     is imposed: ``"box"`` (default), simple bounds on the entries of Ak (Gershgorin; cheap
@@ -179,6 +184,7 @@ class SolverOptions:
     max_iter: int = 200
     max_wall_time_s: float = 120.0
     max_wall_s: float | None = None
+    start_gain_decades: float = 0.0
     restarts: int = 2
     controller_max_frequency: float | None = None
     max_frequency_form: str = "box"
@@ -221,6 +227,10 @@ class SolverOptions:
             raise RequirementError("track_window must be in (0, 1)")
         if self.grid_points < 10:
             raise RequirementError("grid_points must be at least 10")
+        if not (math.isfinite(self.start_gain_decades) and 0 <= self.start_gain_decades <= 12):
+            raise RequirementError(
+                f"start_gain_decades must be in [0, 12], got {self.start_gain_decades!r}"
+            )
         if self.max_wall_s is not None and not (
             isinstance(self.max_wall_s, (int, float))
             and not isinstance(self.max_wall_s, bool)
