@@ -351,3 +351,37 @@ def test_pole_requirements_are_listed_with_the_norms_in_the_report():
     assert vals["band"].region == "|s| <= 5" and vals["band"].satisfied
     assert vals["band"].value == pytest.approx(-0.6)
     assert vals["hinf:P"].value == pytest.approx(hinf_norm(prob.plant.closed_loop(K))[0])
+
+
+def test_start_gain_decades_spreads_the_starts_and_each_stabilizes(tmp_path):
+    """``[solver] start_gain_decades``: the random starts of an open-loop unstable plant
+    (COMPleib AC4, static) spread over the decades asked for, every one stabilizes the loop
+    (closed-loop eigenvalues), the default starts are those drawn without it, and a value
+    outside [0, 12] is one error naming the key."""
+    import dataclasses
+
+    prob = _compleib("AC4", "static", 0)
+    assert np.max(np.linalg.eigvals(prob.plant.A).real) > 0
+    wide = dataclasses.replace(
+        prob, options=dataclasses.replace(prob.options, start_gain_decades=3.0)
+    )
+    default = [SynthesisSolver(prob).initial_point(k, 0) for k in range(8)]
+    spread = [SynthesisSolver(wide).initial_point(k, 0) for k in range(8)]
+    assert all(np.array_equal(a, SynthesisSolver(prob).initial_point(k, 0))
+               for k, a in enumerate(default))  # fmt: skip
+    for theta in spread:
+        K = control.ss([], [], [], theta.reshape(prob.plant.nu, prob.plant.ny))
+        ev = np.linalg.eigvals(prob.plant.closed_loop(K).A)
+        assert np.max(ev.real) < 0
+    sizes = np.array([np.abs(t).max() for t in spread])
+    assert sizes.max() / sizes.min() > 10 and sizes.max() > 3 * np.abs(default).max()
+    with pytest.raises(RequirementError, match="start_gain_decades"):
+        dataclasses.replace(prob.options, start_gain_decades=20.0)
+    toml = tmp_path / "p.toml"
+    toml.write_text(
+        f'[plant]\nlft = "{(COMPLEIB / "AC4.npz").as_posix()}"\n'
+        '[controller]\nstructure = "static"\n[[requirement]]\nkind = "hinf"\nchannel = "P"\n'
+        "[solver]\nstart_gain_decades = -1\n"
+    )
+    with pytest.raises(Exception, match=r"\[solver\]\.start_gain_decades"):
+        load_problem_file(toml)
