@@ -161,8 +161,8 @@ def _result_doc(d: Path) -> dict:
 
 def test_killed_run_driver_after_the_batch_resumes_to_the_same_result(tmp_path):
     """`mackopt run` killed (SIGKILL) after its batch, during the evaluation and report: the
-    rerun resumes the batch from its records and writes the result of an uninterrupted
-    run."""
+    rerun resumes the batch from its records (the record is not rewritten) and writes the
+    result of an uninterrupted run."""
     text = (EXAMPLES / "gl_feedback.toml").read_text()
     text = text.replace('romset = "../models/', f'romset = "{(ROOT / "models").as_posix()}/')
     p = tmp_path / "gl_feedback.toml"
@@ -179,8 +179,28 @@ def test_killed_run_driver_after_the_batch_resumes_to_the_same_result(tmp_path):
     )  # fmt: skip
     _kill_when(proc, lambda: len(list((out / "starts").glob("*.json"))) == 1)
     assert not (out / "result.json").exists()
+    record = (out / "starts" / "start_0000.json").read_bytes()
     assert main([*args, "--out", str(out)]) == 0
-    assert _result_doc(out) == _result_doc(tmp_path / "ref")
+    assert (out / "starts" / "start_0000.json").read_bytes() == record  # resumed, not rerun
+    _assert_same_doc(_result_doc(out), _result_doc(tmp_path / "ref"))
+
+
+def _assert_same_doc(a, b, path: str = "") -> None:
+    """The same JSON document: keys, texts, flags and list lengths equal, numbers to 1e-9
+    relative (the two batches ran in different processes, where the last bits of a
+    floating-point result may differ with the memory alignment of its arrays)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        assert a.keys() == b.keys(), path
+        for k in a:
+            _assert_same_doc(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, list) and isinstance(b, list):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _assert_same_doc(x, y, f"{path}[{i}]")
+    elif isinstance(a, float) or isinstance(b, float):
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-12), path
+    else:
+        assert a == b, path
 
 
 def test_killed_synth_driver_resumes_to_the_same_best(tmp_path):
