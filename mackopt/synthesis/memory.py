@@ -18,11 +18,12 @@ the large side where several requirements share one channel).
 
 from __future__ import annotations
 
+import control
 import numpy as np
 
 from mackopt._env import available_memory
 from mackopt.errors import BatchError
-from mackopt.lti import structural_reduction
+from mackopt.lti import ss_matrices, structural_reduction
 from mackopt.synthesis.requirements import SynthesisProblem
 from mackopt.synthesis.weighting import weighted_channel_plant
 
@@ -38,24 +39,18 @@ _HINF_PER_STATE2 = 1000.0
 def channel_states(problem: SynthesisProblem, index: int) -> int:
     """States of requirement ``index``'s weighted closed loop (plant, weights, controller)
     that are structurally reachable from its inputs and observable from its outputs, for a
-    controller whose matrices are full (an upper bound for sparse structures)."""
+    controller whose matrices are full (an upper bound for sparse structures): the zero
+    pattern of the numeric closed loop with a controller of random entries."""
     req = problem.requirements[index]
     wp = weighted_channel_plant(problem.plant, req)
-    nk = problem.structure.order
-    nz = lambda M: np.asarray(M) != 0  # noqa: E731
-    ny, nu = wp.C2.shape[0], wp.B2.shape[1]
-    full_k = np.ones((nu, ny), bool)  # D_k
-    if problem.structure.strictly_proper:
-        full_k[:] = False
-    a11 = nz(wp.A) | (nz(wp.B2) @ full_k @ nz(wp.C2))
-    a12 = np.repeat(nz(wp.B2).any(axis=1, keepdims=True), nk, axis=1)
-    a21 = np.repeat(nz(wp.C2).any(axis=0, keepdims=True), nk, axis=0)
-    A = np.block([[a11, a12], [a21, np.ones((nk, nk), bool)]])
-    b1 = nz(wp.B1) | (nz(wp.B2) @ full_k @ nz(wp.D21))
-    b2 = np.repeat(nz(wp.D21).any(axis=0, keepdims=True), nk, axis=0)
-    c1 = nz(wp.C1) | (nz(wp.D12) @ full_k @ nz(wp.C2))
-    c2 = np.repeat(nz(wp.D12).any(axis=1, keepdims=True), nk, axis=1)
-    return int(structural_reduction(A, np.vstack([b1, b2]), np.hstack([c1, c2])).size)
+    st = problem.structure
+    rng = np.random.default_rng(0)
+    nk, ny, nu = st.order, wp.C2.shape[0], wp.B2.shape[1]
+    Dk = np.zeros((nu, ny)) if st.strictly_proper else rng.normal(size=(nu, ny))
+    K = control.ss(rng.normal(size=(nk, nk)), rng.normal(size=(nk, ny)),
+                   rng.normal(size=(nu, nk)), Dk)  # fmt: skip
+    A, B, C, _ = ss_matrices(wp.closed_loop(K))
+    return int(structural_reduction(A != 0, B != 0, C != 0).size)
 
 
 def estimate_bytes(problem: SynthesisProblem) -> float:

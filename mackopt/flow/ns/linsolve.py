@@ -536,20 +536,21 @@ def lu_peak_bytes(A, solver: str | None = None) -> float:
 
 
 def check_workers_memory(
-    A, jobs: int, what: str, solver: str | None = None, max_gib: float | None = None
-) -> int:
-    """Refuse up front a run of ``jobs`` processes that each hold one LU of A (or of a
-    matrix of A's pattern and type) when their memory together exceeds ``max_gib`` /
-    ``MACKOPT_LU_MAX_GIB`` / the available memory: a :class:`FlowError` naming ``what``,
-    the estimate and the options (fewer jobs: the number that fits; a Dask cluster; the
-    out-of-core factor). Nothing is checked when ``MACKOPT_LU_OOC_DIR`` is set (the factors
-    that do not fit go to disk). Returns the number of such processes that fit."""
+    A, omega: float, jobs: int, what: str, solver: str | None = None, max_gib: float | None = None
+) -> None:
+    """Refuse up front a run of ``jobs`` processes that each hold one LU of
+    ``i omega I - A`` (every frequency's matrix has its pattern and type) when their memory
+    together exceeds ``max_gib`` / ``MACKOPT_LU_MAX_GIB`` / the available memory: a
+    :class:`FlowError` naming ``what``, the estimate and the options (fewer jobs: the
+    number that fits; a Dask cluster; the out-of-core factor). Nothing is checked when
+    ``MACKOPT_LU_OOC_DIR`` is set (the factors that do not fit go to disk)."""
     if os.environ.get("MACKOPT_LU_OOC_DIR"):
-        return int(jobs)
-    each = lu_peak_bytes(A, solver)
+        return
+    eye = sp.identity(A.shape[0], format="csr", dtype=complex)
+    each = lu_peak_bytes(1j * omega * eye - A, solver)
     allowed, source = _allowed(max_gib)
-    fits = int(allowed // each) if each > 0 else int(jobs)
     if jobs * each > allowed:
+        fits = int(allowed // each)
         fewer = f"--jobs {fits} (jobs = {fits} in Python)" if fits >= 1 else "a coarser mesh"
         raise FlowError(
             f"{what}: {jobs} worker(s) holding one LU of n = {A.shape[0]} each need about "
@@ -557,7 +558,6 @@ def check_workers_memory(
             f"use {fewer}, a Dask cluster (--scheduler), or the out-of-core PARDISO factor "
             "(MACKOPT_LU_OOC_DIR)"
         )
-    return fits
 
 
 def lu_factor(

@@ -203,8 +203,7 @@ def run_resolvent_sweep(
             finish(*_gain(A, norm, w, int(k), tol, ordering))
     elif todo:
         n_workers = min(int(jobs), len(todo))
-        eye = sp.identity(A.shape[0], format="csr", dtype=complex)
-        check_workers_memory(1j * todo[0] * eye - A, n_workers, "resolvent sweep")
+        check_workers_memory(A, todo[0], n_workers, "resolvent sweep")
         mpath = out / MODEL
         _save(mpath, A, norm)
         try:

@@ -642,8 +642,7 @@ def run_sweep(
                 finish(w, T, Q, time.perf_counter() - t1)
         else:
             n_workers = min(int(jobs), len(todo))
-            eye = sp.identity(model.A.shape[0], format="csr", dtype=complex)
-            check_workers_memory(1j * todo[0] * eye - model.A, n_workers, "sweep", solver)
+            check_workers_memory(model.A, todo[0], n_workers, "sweep", solver)
             model.save(mpath, fields=fields)
             with WorkerPool(n_workers) as pool:
                 try:
